@@ -497,3 +497,22 @@ def test_half_precision_input(tmp_path):
     blob, _ = det.preprocess(blank(1280, 720))
     assert blob.dtype == np.float16 and blob[0, 0, 0, 0] == np.float16(114 / 255)
     assert_boxes(det.detect(blank(1280, 720)), boxes, cls, scores)
+
+
+def test_single_class_e2e_with_names_is_not_decoded_as_v5(tmp_path):
+    # a (1, 300, 6) output with names {0: 'trunk'}: 300 candidates cannot be a YOLOv5 head at
+    # 640x640 (25,200), so the names must not force v5 (that decoded 0 boxes)
+    out, boxes, cls, scores = e2e_output(1280, 720, n=300)
+    out[0, :3, 5] = 0
+    det = OnnxDetector(make_model(tmp_path / "m.onnx", out, metadata={"names": {0: "trunk"}}))
+    dets = det.detect(blank(1280, 720))
+    assert len(dets) == 3 and all(d.class_name == "trunk" for d in dets)
+    assert np.allclose([d.edges() for d in dets], boxes[np.argsort(-scores)], atol=DECODE_TOL_PX)
+
+
+def test_single_class_v5_p6_anchor_count(tmp_path):
+    n = 3 * sum((640 // s) ** 2 for s in (8, 16, 32, 64))
+    out, *_ = v5_output(1280, 720, n_cls=1, n=n)
+    det = OnnxDetector(make_model(tmp_path / "m.onnx", out, metadata={"names": {0: "trunk"}}))
+    assert det.layout == "v5"
+    assert len(det.detect(blank(1280, 720))) == 3

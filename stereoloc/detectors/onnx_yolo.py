@@ -15,8 +15,9 @@ candidates:
 
 A single-class YOLOv5 export is ``(1, 25200, 6)``, the same shape family as an end-to-end one.
 The layout is decided, in order: from the ``layout=`` argument; from the model metadata
-(Ultralytics' ``end2end`` / ``nms`` / ``author``, and the number of class ``names``); from ``N``
-(the YOLOv5 anchor count of the input size); from the values (an end-to-end export's class
+(Ultralytics' ``end2end`` / ``nms`` / ``author``, and the number of class ``names``, which
+decides every case but one class with six columns); from ``N`` (a YOLOv5 head has exactly the
+anchor count of its input size, P5 or P6 strides); from the values (an end-to-end export's class
 column holds integers and its boxes have ``x2 >= x1``). Anything else is a
 :class:`~stereoloc.errors.DetectorError` that names the shapes.
 
@@ -194,6 +195,12 @@ def _parse_literal(text):
         return ast.literal_eval(text)
     except (ValueError, SyntaxError):
         return text
+
+
+def _is_v5_anchor_count(n: int, input_w: int, input_h: int) -> bool:
+    """Whether ``n`` candidates is a YOLOv5 head's count at this input (P5 or P6 strides)."""
+    return n in (yolov5_anchor_count(input_w, input_h),
+                 yolov5_anchor_count(input_w, input_h, strides=(8, 16, 32, 64)))
 
 
 def names_from_metadata(meta: dict) -> dict[int, str] | None:
@@ -377,15 +384,18 @@ class OnnxDetector:
         if c is not None:
             if a == 4 + c and b != a:
                 return "v8"
-            if b == 5 + c and not (ultralytics and b == 6):
-                return "v5"      # includes a single-class YOLOv5 (1, N, 6)
-            if b == 6:
+            if b == 6 and ultralytics:
                 return "e2e"     # Ultralytics never exports a YOLOv5 head layout
-            raise self._layout_error(shape, f" with {c} class names in the metadata")
-        # no names: shape, then values
+            if b == 5 + c and c > 1:
+                return "v5"
+            if b != 6:
+                raise self._layout_error(shape, f" with {c} class names in the metadata")
+            # one class name and six columns: a single-class YOLOv5 head and an end-to-end export
+            # have the same shape, and the names cannot tell them apart; the candidate count can
+        # (1, N, 6) without names, or with one: the anchor count of the input, then the values
         if b == 6:
             w, h = input_wh or self.input_wh
-            if a == yolov5_anchor_count(w, h):
+            if _is_v5_anchor_count(a, w, h):
                 return "v5"
             if values is None:
                 return None      # decide on the first output
