@@ -16,6 +16,8 @@ __all__ = [
     "CalibrationError",
     "DetectorError",
     "LocalisationError",
+    "OutputError",
+    "os_error_text",
 ]
 
 
@@ -70,3 +72,12 @@ class DetectorError(StereolocError):
 
 class LocalisationError(StereolocError):
     """A pair cannot be processed as a whole (images do not fit the rig, ...)."""
+
+
+class OutputError(StereolocError):
+    """An output cannot be written (permission denied, disk full, a file where a folder should be)."""
+
+
+def os_error_text(e: OSError) -> str:
+    """One line for an OS error: its reason without errno noise (``Permission denied``)."""
+    return e.strerror or type(e).__name__

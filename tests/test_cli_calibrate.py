@@ -151,7 +151,7 @@ def test_no_pairs_and_no_readable_pairs(cli, tmp_path):
     write_image(d / "a.png", np.zeros((20, 20), np.uint8))
     write_image(d / "b.png", np.zeros((20, 20), np.uint8))
     line = one_line_error(*cli("calibrate", "--left", d, *BOARD)[::2])
-    assert "no left/right image pairs found" in line
+    assert "no left/right image pairs found" in line and str(d) in line
     bad = tmp_path / "bad"
     bad.mkdir()
     for name in ("left01.jpg", "right01.jpg"):

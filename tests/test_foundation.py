@@ -163,3 +163,35 @@ def test_package_reexports_every_stage_entry_point():
         assert callable(getattr(stereoloc, name)), name
     with pytest.raises(AttributeError):
         stereoloc.no_such_stage
+
+
+# -- output write errors: one line naming the path, exit 2 ------------------------------------------
+def test_atomic_write_below_a_file_is_one_output_error(tmp_path):
+    from stereoloc.errors import OutputError
+    from stereoloc.io.atomic import make_dirs, write_text_atomic
+
+    blocker = tmp_path / "some_file"
+    blocker.write_text("x")
+    with pytest.raises(OutputError, match="in the way") as e:
+        write_text_atomic(blocker / "out.csv", "a\n")
+    assert str(blocker) in str(e.value) and "\n" not in str(e.value)
+    with pytest.raises(OutputError, match="Not a directory"):
+        write_text_atomic(blocker / "sub" / "out.csv", "a\n")
+    with pytest.raises(OutputError, match="not a folder|in the way"):
+        make_dirs(blocker)
+    assert blocker.read_text() == "x"                      # nothing lost
+
+
+def test_cli_maps_a_bare_os_error_to_one_line(monkeypatch, capsys):
+    from stereoloc.cli import main as cli_main
+
+    def boom(args):
+        raise PermissionError(13, "Permission denied", "/no/such/out.csv")
+
+    parser = cli_main.build_parser()
+    args = parser.parse_args(["rig", "show", "x.yaml"])
+    monkeypatch.setattr(cli_main, "build_parser", lambda: parser)
+    monkeypatch.setattr(parser, "parse_args", lambda argv=None: (setattr(args, "_run", boom), args)[1])
+    assert cli_main.main([]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "stereoloc: error: /no/such/out.csv: Permission denied"

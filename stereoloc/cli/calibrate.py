@@ -110,8 +110,10 @@ def run(args) -> int:
         pl = find_pairs(args.left, args.right)
         unpaired = [str(u) for u in pl.unpaired]
         if not pl.pairs:
+            where = args.left if not args.right or args.right == args.left else f"{args.left} and {args.right}"
             raise ValidationError("no left/right image pairs found (names such as left01/right01, "
-                                  "0_left/0_right, or the same names in two folders)", field="--left")
+                                  "0_left/0_right, or the same names in two folders)",
+                                  source=where)
         src_l = [a for a, _ in pl.pairs]
         src_r = [b for _, b in pl.pairs]
         names = [(str(a), str(b)) for a, b in pl.pairs]

@@ -51,12 +51,19 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "_run", None):
         parser.print_help()
         return 2
-    from ..errors import StereolocError
+    from ..errors import StereolocError, os_error_text
 
     try:
         return int(args._run(args) or 0)
     except StereolocError as e:
         print(f"stereoloc: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        # a file or folder the OS refused (outside the atomic writers): still one line naming it
+        where = e.filename if e.filename is not None else "output"
+        why = ("a file of that name is in the way of a folder" if isinstance(e, FileExistsError)
+               else os_error_text(e))
+        print(f"stereoloc: error: {where}: {why}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("stereoloc: interrupted", file=sys.stderr)

@@ -1,7 +1,8 @@
 """Atomic output: write to a temporary file in the target's folder, then rename.
 
 A crash or a Ctrl-C never leaves a half-written output behind, and an existing file is
-replaced in one step.
+replaced in one step. An OS error while writing (permission denied, disk full, a file where a
+folder should be) is an :class:`~stereoloc.errors.OutputError` naming the output path.
 """
 from __future__ import annotations
 
@@ -11,7 +12,9 @@ import tempfile
 from pathlib import Path
 from typing import Iterator
 
-__all__ = ["atomic_path", "write_text_atomic", "write_bytes_atomic"]
+from ..errors import OutputError, os_error_text
+
+__all__ = ["atomic_path", "make_dirs", "write_text_atomic", "write_bytes_atomic"]
 
 
 @contextlib.contextmanager
@@ -24,18 +27,40 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
             cv2.imwrite(str(tmp), image)
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix or ".tmp", dir=path.parent)
-    os.close(fd)
+    try:
+        make_dirs(path.parent)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix or ".tmp", dir=path.parent)
+        os.close(fd)
+    except OSError as e:
+        raise OutputError(f"cannot write here ({os_error_text(e)})", source=path) from None
     tmp = Path(tmp)
     try:
-        yield tmp
-        # mkstemp makes the file private (0600); give it the permissions a plain open() would
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
+        try:
+            yield tmp
+            # mkstemp makes the file private (0600); give it the permissions a plain open() would
+            os.chmod(tmp, 0o666 & ~_umask())
+            os.replace(tmp, path)
+        except OSError as e:
+            raise OutputError(f"cannot write ({os_error_text(e)})", source=path) from None
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def make_dirs(folder: str | os.PathLike) -> Path:
+    """``mkdir -p folder``; an OS error (a file in the way, no permission) is an
+    :class:`~stereoloc.errors.OutputError` naming the folder."""
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        if isinstance(e, FileExistsError) or folder.exists() and not folder.is_dir():
+            raise OutputError("cannot create this folder: a file of that name is in the way",
+                              source=folder) from None
+        raise OutputError(f"cannot create this folder ({os_error_text(e)})", source=folder) from None
+    if not folder.is_dir():
+        raise OutputError("not a folder", source=folder)
+    return folder
 
 
 def _read_umask() -> int:
