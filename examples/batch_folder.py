@@ -26,7 +26,7 @@ from stereoloc.errors import StereolocError
 from stereoloc.io.boxes import read_boxes, write_voc
 from stereoloc.io.images import read_image, write_image
 from stereoloc.io.pairs import find_pairs
-from stereoloc.io.rigfiles import load_rig, save_rig
+from stereoloc.io.rig import load_rig, save_rig
 from stereoloc.io.trunks import write_trunks
 from stereoloc.localisation import locate_pair
 from stereoloc.rectification import rectify

@@ -7,7 +7,7 @@
 With no --left, it renders one orchard pair (example rig at 640x360) into a temporary folder
 (or --workdir), locates its labelled boxes and prints each trunk's distance next to the true one.
 
-Stages used: stereoloc.io.rigfiles.load_rig -> stereoloc.rectification.rectify (cached inside
+Stages used: stereoloc.io.rig.load_rig -> stereoloc.rectification.rectify (cached inside
 locate_pair) -> stereoloc.localisation.locate_pair -> stereoloc.io.trunks.write_trunks.
 """
 from __future__ import annotations
@@ -21,7 +21,7 @@ from stereoloc import Mount
 from stereoloc.errors import StereolocError
 from stereoloc.io.boxes import read_boxes, write_voc
 from stereoloc.io.images import read_image, write_image
-from stereoloc.io.rigfiles import load_rig, save_rig
+from stereoloc.io.rig import load_rig, save_rig
 from stereoloc.io.trunks import write_trunks
 from stereoloc.localisation import locate_pair
 

@@ -58,7 +58,7 @@ def main(argv=None) -> int:
         work = Path(args.workdir or tmp)
         work.mkdir(parents=True, exist_ok=True)
         if args.measured:
-            from stereoloc.io.rigfiles import load_rig
+            from stereoloc.io.rig import load_rig
             from stereoloc.io.truth import read_truth
 
             if not args.truth:

@@ -22,7 +22,7 @@ __version__ = "0.1.0"
 #: Lazily re-exported stage entry points: name -> module (data-flow order).
 _LAZY = {
     # rig files and boxes (I/O)
-    "load_rig": "stereoloc.io.rigfiles", "save_rig": "stereoloc.io.rigfiles",
+    "load_rig": "stereoloc.io.rig", "save_rig": "stereoloc.io.rig",
     "read_boxes": "stereoloc.io.boxes", "find_pairs": "stereoloc.io.pairs",
     # calibration
     "detect_corners": "stereoloc.corners", "pair_corners": "stereoloc.corners",

@@ -8,6 +8,7 @@ in metres.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -25,6 +26,7 @@ __all__ = [
     "CalibrationQuality",
     "StereoRig",
     "parse_image_size",
+    "rig_rectified",
 ]
 
 #: Distortion models (ROS names). ``plumb_bob``: OpenCV k1 k2 p1 p2 [k3];
@@ -427,3 +429,36 @@ class StereoRig:
                 and self.mount == other.mount and self.quality == other.quality)
 
     __hash__ = None
+
+
+#: The parameters of :func:`rig_rectified`, as a ValidationError's ``field`` names them.
+RECTIFIED_RIG_FIELDS = ("focal_px", "cx_px", "cy_px", "baseline_m", "cx_right_px")
+
+
+def rig_rectified(*, focal_px: float, cx_px: float, cy_px: float, baseline_m: float,
+                  cx_right_px: float | None = None, image_size=None) -> StereoRig:
+    """An already-rectified rig (ZED, RealSense, OAK streams, Middlebury): no distortion, R = I,
+    the right camera ``baseline_m`` to the right; ``cx_right_px`` may differ from ``cx_px``
+    (Middlebury's ``doffs = cx1 - cx0``).
+
+    Raises
+    ------
+    ValidationError
+        With ``field`` = the parameter's name (one of :data:`RECTIFIED_RIG_FIELDS`; a camera
+        matrix that does not validate is blamed on ``focal_px``).
+    """
+    from .frames import T_from_Rt
+
+    for name, v in (("focal_px", focal_px), ("cx_px", cx_px), ("cy_px", cy_px), ("baseline_m", baseline_m)):
+        if v is None:
+            raise ValidationError("required for a rectified rig", field=name)
+    if not (math.isfinite(baseline_m) and baseline_m > 0):
+        raise ValidationError(f"must be > 0, got {baseline_m}", field="baseline_m")
+    cx1 = cx_px if cx_right_px is None else cx_right_px
+    size = None if image_size is None else (image_size if isinstance(image_size, ImageSize) else ImageSize(*image_size))
+    try:
+        left = CameraModel([[focal_px, 0, cx_px], [0, focal_px, cy_px], [0, 0, 1]], np.zeros(5), size, name="left")
+        right = CameraModel([[focal_px, 0, cx1], [0, focal_px, cy_px], [0, 0, 1]], np.zeros(5), size, name="right")
+    except ValidationError as e:
+        raise ValidationError(e.message, field="focal_px") from None
+    return StereoRig(left, right, T_from_Rt(np.eye(3), [-baseline_m, 0.0, 0.0]))

@@ -147,7 +147,7 @@ def test_report_files(planted_result, tmp_path):
     import json
 
     from stereoloc.io.calibreport import REPORT_FILES, save_calibrated_rig, write_calibration_report
-    from stereoloc.io.rigfiles import load_rig
+    from stereoloc.io.rig import load_rig
 
     size = planted_result.image_size
     left = np.full((size.height, size.width), 120, np.uint8)

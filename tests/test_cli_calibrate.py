@@ -34,7 +34,7 @@ def one_line_error(code, err):
 
 @pytest.mark.shared
 def test_calibrate_real_set_writes_rig_and_report(cli, shared_data, tmp_path):
-    from stereoloc.io.rigfiles import load_rig
+    from stereoloc.io.rig import load_rig
 
     code, out, err = cli("calibrate", "--left", shared_data / REAL, *BOARD, "-o", tmp_path / "rig.yaml",
                          "--report-dir", tmp_path / "report", "--no-progress")

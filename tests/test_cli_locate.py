@@ -10,7 +10,7 @@ import pytest
 import simcache
 from stereoloc.io.boxes import write_voc, write_yolo
 from stereoloc.io.images import write_image
-from stereoloc.io.rigfiles import save_rig
+from stereoloc.io.rig import save_rig
 
 
 @pytest.fixture(scope="module")

@@ -285,7 +285,7 @@ def test_sequence_pooled_over_frames_end_to_end(cli, tmp_path):
 def test_mono_method_needs_a_rig_with_a_mount(cli, tmp_path):
     import dataclasses
 
-    from stereoloc.io.rigfiles import save_rig
+    from stereoloc.io.rig import save_rig
     from stereoloc.io.trunks import write_trunks as write_fixes
     from stereoloc.localisation import locate_pair
 

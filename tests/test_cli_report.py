@@ -229,7 +229,7 @@ def test_formats_agree_on_a_rich_case(tmp_path, cli):
 
 # -- options, plots, rig ----------------------------------------------------------------------------
 def test_plots_and_rig(tmp_path, cli):
-    from stereoloc.io.rigfiles import save_rig
+    from stereoloc.io.rig import save_rig
     from stereoloc.sim.rigs import example_rig
 
     rig_path = save_rig(example_rig(), tmp_path / "rig.yaml")
@@ -248,7 +248,7 @@ def test_plots_and_rig(tmp_path, cli):
 
 
 def test_slant_ranges_use_the_rigs_mount(tmp_path, cli):
-    from stereoloc.io.rigfiles import save_rig
+    from stereoloc.io.rig import save_rig
     from stereoloc.rig import Mount
     from stereoloc.sim.rigs import example_rig
 
@@ -335,7 +335,7 @@ def test_locate_then_report_on_a_simulator_scene(tmp_path, cli):
     import simcache
     from stereoloc.io.boxes import write_voc
     from stereoloc.io.images import write_image
-    from stereoloc.io.rigfiles import save_rig
+    from stereoloc.io.rig import save_rig
     from stereoloc.sim import TRUTH_COLUMNS
 
     pair = simcache.orchard_pair("example", 0, E2E_SIZE)

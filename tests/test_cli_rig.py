@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from stereoloc.io.rigfiles import load_rig, save_rig, write_ros_rig
+from stereoloc.io.rig import load_rig, save_rig, write_ros_rig
 
 from test_rigfiles import make_rig, matlab_struct, write_like_stereo_calib
 
@@ -153,6 +153,25 @@ def test_bad_input_one_line_exit_2(cli, tmp_path, case):
         (tmp_path / "g.yaml").write_text(good)
         one_line_error(*cli("rig", "import", "--any", tmp_path / "g.yaml", "--pitch-deg", "3", "-o", tmp_path / "o.yaml"),
                        "--height-m")
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["--focal-px", "700", "--cx", "640", "--cy", "360"], "--baseline-m: required for a rectified rig"),
+    (["--cx", "640", "--cy", "360", "--baseline-m", "0.1"], "--focal-px: required for a rectified rig"),
+    (["--focal-px", "700", "--cx", "640", "--cy", "360", "--baseline-m", "-0.1"], "--baseline-m: must be > 0"),
+    (["--focal-px", "-700", "--cx", "640", "--cy", "360", "--baseline-m", "0.1"], "--focal-px: "),
+])
+def test_rectified_errors_name_the_flag(cli, tmp_path, argv, needle):
+    """The library names its parameter (focal_px, baseline_m); the CLI says the flag."""
+    one_line_error(*cli("rig", "import", "--rectified", *argv, "-o", tmp_path / "o.yaml"), needle)
+
+
+def test_export_without_image_size_says_the_flag(cli, tmp_path):
+    rig = make_rig()
+    save_rig(rig.replace(left=rig.left.replace(image_size=None), right=rig.right.replace(image_size=None)),
+             tmp_path / "r.yaml")
+    one_line_error(*cli("rig", "export", tmp_path / "r.yaml", "--to", "ros", tmp_path / "o"),
+                   "image_size: the rig has no image size", "(give --image-size WxH)")
 
 
 def test_help_is_instant_and_has_examples(cli):

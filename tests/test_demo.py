@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from stereoloc.io.rigfiles import load_rig
+from stereoloc.io.rig import load_rig
 from stereoloc.sim import example_rig
 
 #: Accuracy a 640x360 demo run must reach (the full-size demo is much better; see README).

@@ -76,7 +76,7 @@ def test_example_runs_without_arguments(script, tmp_path):
 
 def test_calibrate_example_renders_then_calibrates_a_folder(tmp_path):
     """The render path into --workdir, then the user's path: --views FOLDER -o RIG."""
-    from stereoloc.io.rigfiles import load_rig
+    from stereoloc.io.rig import load_rig
 
     w = tmp_path / "w"
     proc = run("calibrate.py", "--workdir", w, cwd=tmp_path)

@@ -9,7 +9,7 @@ import pytest
 
 from stereoloc.detection import Detection
 from stereoloc.io.images import read_image
-from stereoloc.io.rigfiles import rig_from_middlebury_calib
+from stereoloc.io.rig import rig_from_middlebury_calib
 from stereoloc.localisation import LocateOptions, locate_pair
 
 SCENES = ("Adirondack", "ArtL", "Motorcycle", "Pipes", "Teddy")

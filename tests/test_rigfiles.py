@@ -7,10 +7,10 @@ import pytest
 from stereoloc import CalibrationQuality, CameraModel, Mount, RejectedView, StereoRig
 from stereoloc.errors import FileFormatError, StereolocError, ValidationError
 from stereoloc.frames import T_from_Rt, rot_x, rot_y, rot_z
-from stereoloc.io.rigfiles import (RigFileWarning, detect_rig_format, export_rig, load_rig, read_kalibr_rig,
-                                   read_matlab_rig, read_opencv_rig, read_ros_rig, rig_from_middlebury_calib,
-                                   rig_rectified, save_rig, write_kalibr_rig, write_opencv_rig, write_ros_rig)
-from stereoloc.rig import ImageSize
+from stereoloc.io.rig import (RigFileWarning, detect_rig_format, export_rig, load_rig, read_kalibr_rig,
+                              read_matlab_rig, read_opencv_rig, read_ros_rig, rig_from_middlebury_calib, save_rig,
+                              write_kalibr_rig, write_opencv_rig, write_ros_rig)
+from stereoloc.rig import ImageSize, rig_rectified
 
 #: ROS stores what we write at full precision; R, T come back through R1, R2, P1, P2 (a solve).
 ROS_TOL = 1e-9
@@ -560,13 +560,13 @@ def test_rectified_rig():
     assert not rig.left.has_distortion
     with pytest.raises(ValidationError) as e:
         rig_rectified(focal_px=700.0, cx_px=320.0, cy_px=240.0, baseline_m=-0.1)
-    assert e.value.field == "--baseline-m"
+    assert e.value.field == "baseline_m"     # the library names its parameter; the CLI maps it to the flag
     with pytest.raises(ValidationError) as e:
         rig_rectified(focal_px=None, cx_px=320.0, cy_px=240.0, baseline_m=0.1)
-    assert e.value.field == "--focal-px"
+    assert e.value.field == "focal_px"
     with pytest.raises(ValidationError) as e:
         rig_rectified(focal_px=-5.0, cx_px=320.0, cy_px=240.0, baseline_m=0.1)
-    assert e.value.field == "--focal-px"
+    assert e.value.field == "focal_px"
 
 
 # ------------------------------------------------------------------------------------ detection

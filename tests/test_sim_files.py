@@ -43,7 +43,7 @@ def test_sequence_sway_is_seeded():
 def test_write_orchard_files(tmp_path):
     from stereoloc.io.boxes import read_boxes
     from stereoloc.io.images import read_image
-    from stereoloc.io.rigfiles import load_rig
+    from stereoloc.io.rig import load_rig
     from stereoloc.io.simfiles import write_orchard
 
     pair = simcache.orchard_pair()
@@ -79,7 +79,7 @@ def test_truth_csv_readable_by_report_truth_reader(tmp_path):
 
 
 def test_shipped_rig_files_are_the_example_rigs(repo_root):
-    from stereoloc.io.rigfiles import load_rig
+    from stereoloc.io.rig import load_rig
     from stereoloc.sim import cheap_rig, example_rig
 
     assert load_rig(repo_root / "calib/rigs/example_1280x720.yaml") == example_rig()
@@ -93,7 +93,7 @@ def test_cli_orchard(cli, tmp_path):
     assert code == 0, err
     assert "truth.csv" in out and "labelled" in out
     assert (tmp_path / "o" / "overlay.png").is_file() and (tmp_path / "o" / "boxes.xml").is_file()
-    from stereoloc.io.rigfiles import load_rig
+    from stereoloc.io.rig import load_rig
 
     assert load_rig(tmp_path / "o" / "rig.yaml").mount.pitch_deg == 2.0
 
@@ -130,7 +130,7 @@ def test_cli_errors_are_one_line(cli, tmp_path, argv, msg):
 
 
 def test_cli_rig_without_image_size(cli, tmp_path):
-    from stereoloc.io.rigfiles import save_rig
+    from stereoloc.io.rig import save_rig
     from stereoloc.sim import example_rig
 
     r = example_rig()

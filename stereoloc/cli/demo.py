@@ -112,7 +112,7 @@ def run(args) -> int:
     from ..io.atomic import write_text_atomic
     from ..io.boxes import write_voc
     from ..io.images import write_image
-    from ..io.rigfiles import load_rig, save_rig
+    from ..io.rig import load_rig, save_rig
     from ..io.simfiles import truth_csv_text, write_calib, write_orchard
     from ..io.boardfiles import load_board
     from ..rig import parse_image_size

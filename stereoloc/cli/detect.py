@@ -96,7 +96,7 @@ def run(args) -> int:
     if stereo:
         if not args.rig:
             raise ValidationError("the stereo finder needs the calibrated rig", field="--rig")
-        from ..io.rigfiles import load_rig
+        from ..io.rig import load_rig
 
         rig = load_rig(args.rig)
         pairs, unpaired = _stereo_pairs(args)

@@ -244,7 +244,7 @@ def run(args) -> int:
 
     from ..errors import StereolocError, ValidationError
     from ..io.images import write_image
-    from ..io.rigfiles import load_rig
+    from ..io.rig import load_rig
     from ..io.trunks import write_trunks
     from ..localisation import DEFAULT_METHOD, METHODS, LocateOptions, locate_pair
     from ..plots.annotate import annotate_image

@@ -114,7 +114,7 @@ def run(args) -> int:
                               "reference with --method image", field="--classify")
     table = navfiles.read_trunk_points(args.trunks)
     if args.method == "mono":
-        from ..io.rigfiles import load_rig
+        from ..io.rig import load_rig
 
         rig = load_rig(args.rig)
         if rig.mount is None:

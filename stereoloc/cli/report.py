@@ -69,7 +69,7 @@ def run(args) -> int:
 
     rig = None
     if args.rig:
-        from ..io.rigfiles import load_rig
+        from ..io.rig import load_rig
 
         rig = load_rig(args.rig)
     focal_px = baseline_m = None

@@ -145,6 +145,19 @@ def describe_rig(rig) -> str:
     return "\n".join(lines)
 
 
+#: A library error's ``field`` (the parameter's name) -> the flag of this command that set it.
+#: Only errors without a ``source`` are mapped: in a file's error the field is the file's key.
+FLAG_OF_FIELD = {"focal_px": "--focal-px", "cx_px": "--cx", "cy_px": "--cy", "cx_right_px": "--cx-right",
+                 "baseline_m": "--baseline-m", "translation_unit": "--translation-unit", "to": "--to"}
+
+
+def _with_flag(e):
+    """``e`` with its field named as this command's flag (when it stands for one)."""
+    if e.source is None and e.field in FLAG_OF_FIELD:
+        e.field = FLAG_OF_FIELD[e.field]
+    return e
+
+
 def _size(text, field="--image-size"):
     if text is None:
         return None
@@ -154,7 +167,7 @@ def _size(text, field="--image-size"):
 
 
 def _load(args, path):
-    from ..io.rigfiles import load_rig
+    from ..io.rig import load_rig
 
     return load_rig(path, image_size=_size(getattr(args, "image_size", None)),
                     translation_unit=getattr(args, "translation_unit", "m"))
@@ -162,8 +175,8 @@ def _load(args, path):
 
 def _import(args):
     from ..errors import ValidationError
-    from ..io import rigfiles as rf
-    from ..rig import Mount
+    from ..io import rig as rf
+    from ..rig import Mount, rig_rectified
 
     size = _size(args.image_size)
     if not args.rectified:
@@ -181,8 +194,8 @@ def _import(args):
     elif args.middlebury:
         rig = rf.rig_from_middlebury_calib(args.middlebury)
     elif args.rectified:
-        rig = rf.rig_rectified(focal_px=args.focal_px, cx_px=args.cx, cy_px=args.cy, baseline_m=args.baseline_m,
-                               cx_right_px=args.cx_right, image_size=size)
+        rig = rig_rectified(focal_px=args.focal_px, cx_px=args.cx, cy_px=args.cy, baseline_m=args.baseline_m,
+                            cx_right_px=args.cx_right, image_size=size)
     else:
         rig = rf.load_rig(args.any, image_size=size, translation_unit=args.translation_unit)
     if size is not None and rig.image_size is None:
@@ -203,12 +216,16 @@ def _import(args):
 def run(args) -> int:
     import warnings
 
-    from ..io.rigfiles import RigFileWarning
+    from ..errors import ValidationError
+    from ..io.rig import RigFileWarning
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RigFileWarning)
         try:
             return _run(args)
+        except ValidationError as e:
+            _with_flag(e)
+            raise
         finally:
             for w in caught:
                 if issubclass(w.category, RigFileWarning):
@@ -219,7 +236,7 @@ def run(args) -> int:
 
 def _run(args) -> int:
     from ..errors import ValidationError
-    from ..io import rigfiles as rf
+    from ..io import rig as rf
 
     cmd = args.rig_command
     if cmd == "show":
@@ -230,7 +247,12 @@ def _run(args) -> int:
         return _import(args)
     if cmd == "export":
         rig = _load(args, args.rig)
-        files = rf.export_rig(rig, args.to, args.outdir)
+        try:
+            files = rf.export_rig(rig, args.to, args.outdir)
+        except ValidationError as e:
+            if e.source is None and e.field == "image_size":     # OpenCV/ROS need the rectification
+                e.message += " (give --image-size WxH)"
+            raise
         print("wrote " + ", ".join(str(f) for f in files))
         return 0
     # cmd == "scale" (argparse allows nothing else)

@@ -114,7 +114,7 @@ def _load_rig(args):
     if args.rig in RIG_NAMES and not Path(args.rig).exists():
         rig = rig_by_name(args.rig)
     else:
-        from ..io.rigfiles import load_rig
+        from ..io.rig import load_rig
 
         rig = load_rig(args.rig)
         if rig.image_size is None:

@@ -205,7 +205,7 @@ def write_calibration_report(cal, report_dir: str | os.PathLike, *, unpaired: Se
 
 def save_calibrated_rig(cal, path: str | os.PathLike) -> Path:
     """Write the calibrated rig (with its quality block) as stereoloc YAML."""
-    from .rigfiles import save_rig
+    from .rig import save_rig
 
     note = (f"calibrated by stereoloc from {len(cal.views)} pairs ({len(cal.rejected)} left out); "
             f"verdict {cal.verdict}")

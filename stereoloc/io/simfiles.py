@@ -74,7 +74,7 @@ def _save_npy(path: Path, array: np.ndarray) -> Path:
 def write_orchard(pair, outdir: str | os.PathLike) -> list[Path]:
     """Write a :class:`~stereoloc.sim.RenderedPair` into ``outdir``; returns the paths written."""
     from .boxes import write_voc, write_yolo
-    from .rigfiles import save_rig
+    from .rig import save_rig
 
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
@@ -94,7 +94,7 @@ def write_calib(views, rig, board, outdir: str | os.PathLike) -> list[Path]:
     (``corners.csv``: view, side, id, u_px, v_px; empty where out of frame), the board poses
     (``board_poses.csv``: view and the 4x4 ``T_left_board`` row-major), the true rig and the board."""
     from .boardfiles import save_board
-    from .rigfiles import save_rig
+    from .rig import save_rig
 
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
@@ -132,7 +132,7 @@ def write_poses_csv(path: str | os.PathLike, poses) -> Path:
 def write_sequence(seq, outdir: str | os.PathLike) -> list[Path]:
     """Write a :class:`~stereoloc.sim.RenderedSequence`: ``poses.csv``, ``rig.yaml`` (the
     rig with the first frame's mount) and one orchard folder per frame in ``frames/NNNN``."""
-    from .rigfiles import save_rig
+    from .rig import save_rig
 
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
