@@ -1,9 +1,10 @@
 """Files of the navigation stage: trunk positions in, hand-marked root points, camera poses.
 
 * :func:`read_trunk_points`: ``trunks.csv`` / ``trunks.json`` from ``stereoloc locate``
-  (the columns of ``TrunkFix``); only ``image``, ``det_id``, ``u_px``, ``v_px``, ``axis_x_m``,
-  ``axis_z_m``, ``x_m``, ``z_m`` and ``status`` are read, rows whose status is not ``ok`` are
-  skipped and counted.
+  (the columns of ``TrunkFix``), read by :func:`stereoloc.io.trunks.read_trunk_rows` in its
+  lenient mode; only ``image``, ``det_id``, ``u_px``, ``v_px``, ``axis_x_m``, ``axis_z_m``,
+  ``x_m``, ``z_m`` and ``status`` are used, rows whose status is not ``ok`` are skipped and
+  counted.
 * :func:`read_marked_points`: ``marked.csv`` with ``row,u_px,v_px`` (``row`` = left/right).
 * :func:`read_poses`: ``poses.csv`` with ``frame, yaw_deg, offset_m`` and optionally
   ``forward_m``, ``time_s``, ``image``: the camera's pose in the alley (or an odometry frame),
@@ -26,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FileFormatError
+from .csvtable import NAN_TOKENS
 
 __all__ = ["TrunkGroup", "TrunkTable", "Poses", "read_trunk_points", "read_marked_points",
            "read_poses"]
@@ -99,7 +101,8 @@ def _missing(path: Path) -> FileFormatError:
 
 
 def _records(path: Path) -> list[dict]:
-    """Rows of a CSV or JSON file as dicts (JSON: a list of records, or {"trunks": [...]})."""
+    """Rows of a marked-points or poses file (CSV, or JSON: a list of records) as dicts.
+    Trunk tables are read by :mod:`.trunks`, not here."""
     if not path.is_file():
         raise _missing(path)
     text = path.read_text(encoding="utf-8-sig")
@@ -126,7 +129,7 @@ def _records(path: Path) -> list[dict]:
 
 def _num(rec: dict, key: str, path: Path, *, required: bool = True) -> float:
     v = rec.get(key)
-    if v is None or (isinstance(v, str) and v.strip().lower() in ("", "nan", "null", "none")):
+    if v is None or (isinstance(v, str) and v.strip().lower() in NAN_TOKENS):
         if required and key not in rec:
             raise FileFormatError("missing column", source=path, field=key)
         return math.nan
@@ -139,37 +142,36 @@ def _num(rec: dict, key: str, path: Path, *, required: bool = True) -> float:
 
 def read_trunk_points(path: str | os.PathLike) -> TrunkTable:
     """Read ``trunks.csv`` / ``.json`` (see the module doc). An empty file gives an empty table."""
-    path = Path(path)
-    recs = _records(path)
-    if recs:
-        keys = set().union(*(r.keys() for r in recs))
-        if not ({"u_px", "v_px"} <= keys or {"x_m", "z_m"} <= keys
-                or {"axis_x_m", "axis_z_m"} <= keys):
-            raise FileFormatError("no trunk positions: need u_px,v_px and/or axis_x_m,axis_z_m "
-                                  "or x_m,z_m columns", source=path, field="columns")
+    from .trunks import read_trunk_rows
+
+    t = read_trunk_rows(path, lenient=True)
+    if len(t) and not (t.has("u_px") and t.has("v_px") or t.has("x_m") and t.has("z_m")
+                       or t.has("axis_x_m") and t.has("axis_z_m")):
+        raise FileFormatError("no trunk positions: need u_px,v_px and/or axis_x_m,axis_z_m "
+                              "or x_m,z_m columns", source=t.source, field="columns")
     skipped: Counter = Counter()
     images: dict[str, int] = {}
     img, uv, xz, axis, ids = [], [], [], [], []
-    for k, r in enumerate(recs):
-        status = str(r.get("status", "ok") or "ok").strip()
+    for k in range(len(t)):
+        status = t.text(k, "status") or "ok"
         if status != "ok":
             skipped[status] += 1
             continue
-        name = str(r.get("image", "") or "")
+        name = t.text(k, "image") or ""
         images.setdefault(name, len(images))
         img.append(images[name])
-        uv.append((_num(r, "u_px", path, required=False), _num(r, "v_px", path, required=False)))
-        ax = (_num(r, "axis_x_m", path, required=False), _num(r, "axis_z_m", path, required=False))
+        uv.append((t.number(k, "u_px"), t.number(k, "v_px")))
+        ax = (t.number(k, "axis_x_m"), t.number(k, "axis_z_m"))
         known = all(math.isfinite(a) for a in ax)
         if not known:
-            ax = (_num(r, "x_m", path, required=False), _num(r, "z_m", path, required=False))
+            ax = (t.number(k, "x_m"), t.number(k, "z_m"))
         xz.append(ax)
         axis.append(known)
-        d = _num(r, "det_id", path, required=False)
+        d = t.number(k, "det_id")
         ids.append(int(d) if math.isfinite(d) else k)
-    return TrunkTable(str(path), tuple(images), np.array(img, int),
+    return TrunkTable(t.source, tuple(images), np.array(img, int),
                       np.array(uv, float).reshape(-1, 2), np.array(xz, float).reshape(-1, 2),
-                      np.array(axis, bool), np.array(ids, int), len(recs), dict(skipped))
+                      np.array(axis, bool), np.array(ids, int), len(t), dict(skipped))
 
 
 def read_marked_points(path: str | os.PathLike) -> dict[str, np.ndarray]:

@@ -1,27 +1,23 @@
-"""Tables in and out: a CSV reader with errors that name the line and column, the reader of
-measured trunk positions, and the writers of the error report (Markdown, CSV, LaTeX, JSON).
+"""The report's tables: the reader of measured trunk positions and the writers of the error
+report (Markdown, CSV, LaTeX, JSON).
 
-CSV input is forgiving about what spreadsheets do and strict about what matters: a UTF-8 byte
-order mark, ``;`` or tab as separator (then ``4,33`` is read as 4.33, the European way),
-blank lines, ``# key: value`` comment lines before the header (kept as metadata), column
-names in any case (``ID`` for ``id``, unless both exist: ``X_m`` is not ``x_m``); every value that should be a number and is not is an error naming the file,
-the line and the column::
-
-    stereoloc: error: truth.csv: line 4, column x_m: not a number: '1,7.6'
+Measured positions are ``locate``'s output (or a looser table with ``x_m, z_m``), read through
+:func:`stereoloc.io.trunks.read_trunk_rows` in its lenient mode: the one reader of trunk
+tables. The forgiving CSV reader (:class:`CsvTable`, :func:`read_csv_table`, :func:`parse_float`,
+:func:`normalize_id`) lives in :mod:`stereoloc.io.csvtable` and is re-exported here.
 """
 from __future__ import annotations
 
 import csv
 import io
-import json
 import math
-import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from ..errors import FileFormatError, ValidationError
+from .csvtable import CsvTable, normalize_id, parse_float, read_csv_table
 
 __all__ = [
     "CsvTable",
@@ -29,7 +25,6 @@ __all__ = [
     "parse_float",
     "normalize_id",
     "read_measured",
-    "MEASURED_COLUMNS",
     "REPORT_FORMATS",
     "format_report",
     "write_report",
@@ -39,205 +34,12 @@ __all__ = [
     "ReportTable",
 ]
 
-_MISSING = {"", "nan", "null", "none", "na", "n/a", "-", "--"}
-
-
-@dataclass(frozen=True)
-class CsvTable:
-    """A CSV file read as text cells.
-
-    ``columns`` are the header's names, stripped (looked up ignoring case, see :meth:`key`); ``rows[i]`` maps them to the
-    stripped cell texts of the i-th data row, which is on file line ``lines[i]``; ``meta`` holds
-    ``# key: value`` comment lines found before the header; ``decimal_comma`` is True for
-    ``;``-separated files."""
-
-    path: str
-    columns: tuple[str, ...]
-    rows: tuple[dict[str, str], ...]
-    lines: tuple[int, ...]
-    meta: dict[str, str] = field(default_factory=dict)
-    decimal_comma: bool = False
-
-    def key(self, column: str) -> str | None:
-        """The header name for ``column``: the exact name, else the one name that equals it
-        ignoring case (``ID`` for ``id``; but ``X_m`` never stands in when ``x_m`` exists)."""
-        if column in self.columns:
-            return column
-        folded = [c for c in self.columns if c.lower() == column.lower()]
-        return folded[0] if len(folded) == 1 else None
-
-    def has(self, column: str) -> bool:
-        return self.key(column) is not None
-
-    def where(self, i: int, column: str | None = None) -> str:
-        return f"line {self.lines[i]}" + (f", column {column}" if column else "")
-
-    def get(self, i: int, column: str) -> str | None:
-        """The raw cell text ('' when empty), ``None`` when the column is absent."""
-        k = self.key(column)
-        return None if k is None else self.rows[i].get(k, "")
-
-    def text(self, i: int, column: str) -> str | None:
-        """The cell as text, ``None`` when the column is absent or the cell empty."""
-        return self.get(i, column) or None
-
-    def float(self, i: int, column: str, *, required: bool = False) -> float:
-        """The cell as a finite float; NaN when empty/``nan`` (an error when ``required``)."""
-        k = self.key(column)
-        if k is None:
-            return math.nan
-        return parse_float(self.rows[i][k], source=self.path, field=self.where(i, k),
-                           required=required, decimal_comma=self.decimal_comma)
-
-
-def parse_float(text: Any, *, source=None, field: str | None = None, required: bool = False,
-                decimal_comma: bool = False) -> float:
-    """Parse one number; empty, ``nan``, ``null``, ``NA`` are NaN (an error when ``required``).
-
-    Raises
-    ------
-    FileFormatError
-        When the text is not a finite number.
-    """
-    if isinstance(text, bool):
-        raise FileFormatError(f"not a number: {text!r}", source=source, field=field)
-    if isinstance(text, (int, float)):
-        v = float(text)
-        if math.isnan(v) and not required:
-            return v
-        s = repr(text)
-    else:
-        s = "" if text is None else str(text).strip()
-        if s.lower() in _MISSING:
-            if required:
-                raise FileFormatError("missing value", source=source, field=field)
-            return math.nan
-        t = s.replace(",", ".") if decimal_comma and s.count(",") == 1 and "." not in s else s
-        try:
-            v = float(t)
-        except ValueError:
-            raise FileFormatError(f"not a number: {s!r}", source=source, field=field) from None
-    if not math.isfinite(v):
-        raise FileFormatError(f"not a finite number: {s!r}", source=source, field=field)
-    return v
-
-
-def normalize_id(value: Any) -> str | None:
-    """A trunk id as text; ``None`` when empty. ``3.0`` (what spreadsheets make of ``3``)
-    becomes ``3``."""
-    if value is None or isinstance(value, float) and math.isnan(value):
-        return None
-    s = str(value).strip()
-    if s.lower() in ("", "nan", "null", "none"):
-        return None
-    m = re.fullmatch(r"(-?\d+)\.0+", s)
-    return m.group(1) if m else s
-
-
-def read_csv_table(path: str | PathLike, *, required: Sequence[str] = (),
-                   what: str = "table") -> CsvTable:
-    """Read a CSV file into a :class:`CsvTable`.
-
-    Parameters
-    ----------
-    path : file name
-    required : column names that must be present
-    what : what the file is, for messages (``"truth file"``)
-
-    Raises
-    ------
-    FileFormatError
-        When the file cannot be read, is empty, has a row with more cells than the header, a
-        header that repeats a name, or lacks a required column.
-    """
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise FileFormatError(f"{what} not found", source=p) from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise FileFormatError(f"cannot read {what}: {e}", source=p) from None
-    meta: dict[str, str] = {}
-    all_lines = text.splitlines()
-    header_at = None
-    for n, line in enumerate(all_lines):
-        s = line.strip()
-        if not s:
-            continue
-        if s.startswith("#"):
-            m = re.fullmatch(r"#\s*([A-Za-z_][\w.]*)\s*[:=]\s*(.*?)\s*", s)
-            if m:
-                meta[m.group(1).lower()] = m.group(2)
-            continue
-        header_at = n
-        break
-    if header_at is None:
-        raise FileFormatError(f"empty {what}: no header line", source=p)
-    head = all_lines[header_at]
-    delim = ";" if head.count(";") > head.count(",") else "\t" if head.count("\t") > head.count(",") else ","
-    reader = csv.reader(io.StringIO("\n".join(all_lines[header_at:])), delimiter=delim)
-    header = [h.strip() for h in next(reader)]
-    seen = set()
-    for h in header:
-        if h in seen and h:
-            raise FileFormatError(f"column {h!r} appears twice in the header", source=p,
-                                  field=f"line {header_at + 1}")
-        seen.add(h)
-    rows, lines = [], []
-    for k, cells in enumerate(reader):
-        line_no = header_at + 2 + k
-        if not any(c.strip() for c in cells) or cells[0].strip().startswith("#"):
-            continue
-        if len(cells) > len(header) and any(c.strip() for c in cells[len(header):]):
-            raise FileFormatError(f"{len(cells)} cells but the header has {len(header)} columns",
-                                  source=p, field=f"line {line_no}")
-        rows.append({h: (cells[j].strip() if j < len(cells) else "") for j, h in enumerate(header) if h})
-        lines.append(line_no)
-    missing = [c for c in required if not CsvTable("", tuple(header), (), ()).has(c)]
-    if missing:
-        raise FileFormatError(f"missing column{'s' if len(missing) > 1 else ''} "
-                              f"{', '.join(missing)} (the header has: {', '.join(h for h in header if h)})",
-                              source=p, field="header")
-    return CsvTable(str(p), tuple(h for h in header if h), tuple(rows), tuple(lines), meta, delim == ";")
-
 
 # -- measured trunk positions ------------------------------------------------------------------
-#: Columns of ``stereoloc locate``'s output (docs/contracts); only ``x_m, z_m`` are required.
-MEASURED_COLUMNS = ("image", "det_id", "u_px", "v_px", "score", "disparity_px", "X_m", "Y_m", "Z_m",
-                    "x_m", "z_m", "distance_m", "sigma_x_m", "sigma_z_m", "sigma_distance_m",
-                    "diameter_m", "axis_x_m", "axis_z_m", "status", "flags")
-
-
-def _records_from_json(p: Path) -> CsvTable:
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise FileFormatError("measured file not found", source=p) from None
-    except (OSError, ValueError) as e:
-        raise FileFormatError(f"not valid JSON: {e}", source=p) from None
-    if isinstance(data, dict):
-        for key in ("trunks", "fixes", "rows"):
-            if isinstance(data.get(key), list):
-                data = data[key]
-                break
-    if not isinstance(data, list) or not all(isinstance(r, dict) for r in data):
-        raise FileFormatError("expected a list of trunk records (or {\"trunks\": [...]})", source=p)
-    cols: list[str] = []
-    rows = []
-    for r in data:
-        row = {}
-        for k, v in r.items():
-            k = str(k).strip()
-            if k not in cols:
-                cols.append(k)
-            row[k] = "" if v is None else (json.dumps(v) if isinstance(v, (list, dict)) else str(v))
-        rows.append(row)
-    return CsvTable(str(p), tuple(cols), tuple(rows), tuple(range(1, len(rows) + 1)))
-
-
 def read_measured(path: str | PathLike) -> list:
-    """Read measured trunk positions: ``locate``'s CSV (or JSON) output, or any CSV with
-    ``x_m, z_m`` and optionally ``id, image, group, distance_m, status, sigma_*_m``.
+    """Read measured trunk positions: ``locate``'s CSV (or JSON) output, or any table with
+    ``x_m, z_m`` and optionally ``id, image, group, det_id, distance_m, status, sigma_*_m``
+    (the lenient mode of :func:`stereoloc.io.trunks.read_trunk_rows`).
 
     Returns
     -------
@@ -250,33 +52,27 @@ def read_measured(path: str | PathLike) -> list:
         within one image.
     """
     from ..evaluation import OK, MeasuredTrunk
+    from .trunks import read_trunk_rows
 
-    p = Path(path)
-    if p.suffix.lower() == ".json":
-        t = _records_from_json(p)
-        for col in ("x_m", "z_m"):
-            if not t.has(col):
-                raise FileFormatError(f"missing field {col} in the trunk records", source=p, field=col)
-    else:
-        t = read_csv_table(p, required=("x_m", "z_m"), what="measured file")
+    t = read_trunk_rows(path, lenient=True, require=("x_m", "z_m"), what="measured file")
     out = []
     seen: dict[tuple, int] = {}
-    for i in range(len(t.rows)):
+    for i in range(len(t)):
         status = t.text(i, "status") or OK
         tid = normalize_id(t.text(i, "id"))
         image = t.text(i, "image")
         if tid is not None:
             key = (image, t.text(i, "group"), tid)
             if key in seen:
-                raise FileFormatError(f"duplicate id {tid!r} (first at line {seen[key]})", source=p,
+                raise FileFormatError(f"duplicate id {tid!r} (first at line {seen[key]})", source=t.source,
                                       field=t.where(i, "id"))
             seen[key] = t.lines[i]
         out.append(MeasuredTrunk(
-            x_m=t.float(i, "x_m"), z_m=t.float(i, "z_m"), distance_m=t.float(i, "distance_m"),
+            x_m=t.number(i, "x_m"), z_m=t.number(i, "z_m"), distance_m=t.number(i, "distance_m"),
             id=tid, image=image, group=t.text(i, "group"), status=status,
             det_id=normalize_id(t.text(i, "det_id")),
-            sigma_x_m=t.float(i, "sigma_x_m"), sigma_z_m=t.float(i, "sigma_z_m"),
-            sigma_distance_m=t.float(i, "sigma_distance_m"), line=t.lines[i]))
+            sigma_x_m=t.number(i, "sigma_x_m"), sigma_z_m=t.number(i, "sigma_z_m"),
+            sigma_distance_m=t.number(i, "sigma_distance_m"), line=t.lines[i]))
     return out
 
 

@@ -1,13 +1,32 @@
-"""``locate``'s output: trunk tables as CSV or JSON (the output contract of docs/locating.md).
+"""``locate``'s output: THE reader and writer of trunk tables (the output contract of
+docs/locating.md). The report (:func:`stereoloc.io.tables.read_measured`) and ``navline``
+(:func:`stereoloc.io.navfiles.read_trunk_points`) read through here too.
 
-Columns, in order::
+Columns, in order (:data:`stereoloc.localisation.FIELDS`)::
 
     image,det_id,u_px,v_px,score,disparity_px,X_m,Y_m,Z_m,x_m,z_m,distance_m,
     sigma_x_m,sigma_z_m,sigma_distance_m,diameter_m,axis_x_m,axis_z_m,status,flags
 
-Unknown values (NaN) are EMPTY cells in CSV and ``null`` in JSON (never ``NaN``); both read back
-as NaN. JSON is
-``{"schema_version": 1, "columns": [...], "trunks": [{...}, ...]}``. Writes are atomic.
+Formats (:data:`TRUNK_FORMATS`), chosen by ``format=``, else by the suffix, else (reading) by
+the content; each format is one reader of rows and one writer, registered in ``_READERS`` /
+``_WRITERS``:
+
+* CSV: unknown values (NaN) are EMPTY cells. Read with :func:`stereoloc.io.csvtable.parse_csv_text`
+  (BOM, ``;`` separators with decimal commas, ``#`` comment lines).
+* JSON: ``{"schema_version": 1, "columns": [...], "trunks": [{...}, ...]}``; NaN is ``null``.
+
+Writes are atomic. Reading has two modes, one parser:
+
+* :func:`read_trunks` (strict): every column of the contract, a known ``status``, an integer
+  ``det_id``; returns :class:`~stereoloc.localisation.TrunkFix` values.
+* :func:`read_trunk_rows` with ``lenient=True``: what the report and ``navline`` accept besides
+  ``locate``'s output: any subset of the columns plus others (``id``, ``group``), e.g. just
+  ``x_m,z_m``; JSON as a bare list of records or under ``"trunks"``, ``"fixes"`` or ``"rows"``;
+  an empty file is an empty table. Returns :class:`TrunkRows` (cells, parsed on access).
+
+One set of NaN tokens (:data:`~stereoloc.io.csvtable.NAN_TOKENS`: empty, ``nan``, ``null``,
+``none``, ``na``, ...) for every format and mode; a bad cell is a one-line error naming the file,
+``line N: column`` (CSV) or ``record N: column`` (JSON).
 """
 from __future__ import annotations
 
@@ -16,22 +35,49 @@ import io
 import json
 import math
 import os
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Any, Iterable, Sequence
 
 from ..errors import FileFormatError
 from ..localisation import FIELDS, STATUSES, TrunkFix
 from .atomic import write_text_atomic
+from .csvtable import NAN_TOKENS, parse_csv_text, parse_float
 from .jsonio import dumps
 
-__all__ = ["write_trunks", "read_trunks", "trunks_to_csv", "TRUNK_FORMATS", "SCHEMA_VERSION"]
+__all__ = ["write_trunks", "read_trunks", "read_trunk_rows", "trunk_format", "TrunkRows", "trunks_to_csv",
+           "TRUNK_FORMATS", "SCHEMA_VERSION"]
 
 TRUNK_FORMATS = ("csv", "json")
 SCHEMA_VERSION = 1
+#: Suffix -> format, for writing (default csv) and reading (else sniffed from the content).
+_SUFFIX_FORMAT = {".csv": "csv", ".json": "json"}
 _TEXT = {"image", "status", "flags"}
 _INT = {"det_id"}
 
 
+def trunk_format(path: str | os.PathLike, format: str | None = None, *, sniff: bool = False) -> str:
+    """The trunk-table format of ``path``: ``format`` when given (checked), else from the suffix,
+    else (``sniff``, for reading) ``json`` when the content starts with ``{`` or ``[``, else ``csv``."""
+    p = Path(path)
+    if format is not None:
+        fmt = format.lower()
+        if fmt not in TRUNK_FORMATS:
+            raise FileFormatError(f"unknown trunk table format {fmt!r}; use {' or '.join(TRUNK_FORMATS)}",
+                                  source=p, field="format")
+        return fmt
+    fmt = _SUFFIX_FORMAT.get(p.suffix.lower())
+    if fmt == "json" or not sniff:
+        return fmt or "csv"
+    try:
+        with open(p, "rb") as fh:
+            head = fh.read(4096)
+    except OSError:
+        return fmt or "csv"
+    return "json" if head.lstrip(b"\xef\xbb\xbf \t\r\n")[:1] in (b"{", b"[") else "csv"
+
+
+# -- writing -------------------------------------------------------------------------------------
 def _cell(name: str, value) -> str:
     if name in _TEXT:
         return str(value)
@@ -53,64 +99,200 @@ def trunks_to_csv(fixes: Iterable[TrunkFix]) -> str:
     return buf.getvalue()
 
 
-def write_trunks(path: str | os.PathLike, fixes: Sequence[TrunkFix], format: str | None = None) -> Path:
-    """Write ``fixes`` to ``path`` as ``format`` ("csv" or "json"; default from the suffix)."""
-    p = Path(path)
-    fmt = (format or ("json" if p.suffix.lower() == ".json" else "csv")).lower()
-    if fmt not in TRUNK_FORMATS:
-        raise FileFormatError(f"unknown trunk table format {fmt!r}; use csv or json", source=p,
-                              field="format")
-    fixes = list(fixes)
-    if fmt == "csv":
-        return write_text_atomic(p, trunks_to_csv(fixes))
+def _write_csv(p: Path, fixes: list[TrunkFix]) -> Path:
+    return write_text_atomic(p, trunks_to_csv(fixes))
+
+
+def _write_json(p: Path, fixes: list[TrunkFix]) -> Path:
     doc = {"schema_version": SCHEMA_VERSION, "columns": list(FIELDS),
            "trunks": [{n: getattr(f, n) for n in FIELDS} for f in fixes]}
     return write_text_atomic(p, dumps(doc))
 
 
-def _parse(name: str, raw, source, line) -> object:
-    if name in _TEXT:
-        return "" if raw is None else str(raw)
-    if raw is None or (isinstance(raw, str) and raw.strip().lower() in ("", "nan", "null")):
-        if name in _INT:
-            raise FileFormatError(f"line {line}: det_id is empty", source=source, field=name)
-        return float("nan")
+_WRITERS = {"csv": _write_csv, "json": _write_json}
+
+
+def write_trunks(path: str | os.PathLike, fixes: Sequence[TrunkFix], format: str | None = None) -> Path:
+    """Write ``fixes`` to ``path`` as ``format`` (:data:`TRUNK_FORMATS`; default from the suffix,
+    else csv), atomically."""
+    p = Path(path)
+    return _WRITERS[trunk_format(p, format)](p, list(fixes))
+
+
+# -- reading -------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class TrunkRows:
+    """A trunk table as read: its columns and each row's cells, parsed on access.
+
+    ``cells[i]`` maps column names to the cell (text from CSV; a JSON value); ``lines[i]`` is
+    the row's line in a CSV file or its record number (from 1) in JSON. Columns are looked up
+    by name, else by the one name equal to it ignoring case (``X_m`` never stands in when
+    ``x_m`` exists).
+    """
+
+    source: str
+    format: str
+    columns: tuple[str, ...]
+    cells: tuple[dict[str, Any], ...]
+    lines: tuple[int, ...]
+    decimal_comma: bool = False
+
+    def __len__(self) -> int:
+        return len(self.cells)
+
+    def key(self, column: str) -> str | None:
+        if column in self.columns:
+            return column
+        folded = [c for c in self.columns if c.lower() == column.lower()]
+        return folded[0] if len(folded) == 1 else None
+
+    def has(self, column: str) -> bool:
+        return self.key(column) is not None
+
+    def where(self, i: int, column: str | None = None) -> str:
+        """``line 3: x_m`` (CSV) or ``record 3: x_m`` (JSON): the ``field`` of an error."""
+        at = f"{'line' if self.format == 'csv' else 'record'} {self.lines[i]}"
+        return f"{at}: {column}" if column else at
+
+    def _raw(self, i: int, column: str):
+        k = self.key(column)
+        return None if k is None else self.cells[i].get(k)
+
+    def text(self, i: int, column: str) -> str | None:
+        """The cell as text; ``None`` when the column is absent or the cell empty / null."""
+        v = self._raw(i, column)
+        if v is None:
+            return None
+        s = v if isinstance(v, str) else (json.dumps(v) if isinstance(v, (list, dict)) else str(v))
+        return s or None
+
+    def number(self, i: int, column: str) -> float:
+        """The cell as a float; NaN when the column is absent or the cell one of the NaN tokens."""
+        return parse_float(self._raw(i, column), source=self.source, field=self.where(i, self.key(column)),
+                           decimal_comma=self.decimal_comma)
+
+    def integer(self, i: int, column: str) -> int:
+        """The cell as an int (required: an empty cell is an error)."""
+        v = self._raw(i, column)
+        if (v is None or isinstance(v, str) and v.strip().lower() in NAN_TOKENS
+                or isinstance(v, float) and math.isnan(v)):
+            raise FileFormatError(f"{column} is empty", source=self.source, field=self.where(i, column))
+        try:
+            if isinstance(v, bool) or isinstance(v, float) and not v.is_integer():
+                raise ValueError
+            return int(v)
+        except (TypeError, ValueError):
+            raise FileFormatError(f"not an integer: {v!r}", source=self.source,
+                                  field=self.where(i, column)) from None
+
+
+def _read_text(p: Path, what: str | None) -> str:
+    if not p.is_file():
+        raise FileFormatError(f"{what} not found" if what else "no such file", source=p)
     try:
-        return int(raw) if name in _INT else float(raw)
-    except (TypeError, ValueError):
-        raise FileFormatError(f"line {line}: not a number: {raw!r}", source=source, field=name) from None
+        return p.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as e:
+        raise FileFormatError(f"cannot read{' ' + what if what else ''}: {e}", source=p) from None
 
 
-def _fix(rec: dict, source, line) -> TrunkFix:
-    missing = [n for n in FIELDS if n not in rec]
-    if missing:
-        raise FileFormatError(f"missing column(s) {', '.join(missing)}", source=source, field=missing[0])
-    vals = {n: _parse(n, rec[n], source, line) for n in FIELDS}
+def _csv_rows(p: Path, *, lenient: bool, what: str | None) -> TrunkRows:
+    text = _read_text(p, what)
+    if not text.strip():
+        if not lenient:
+            raise FileFormatError("empty file (no header)", source=p)
+        return TrunkRows(str(p), "csv", (), (), ())
+    t = parse_csv_text(text, p, what=what or "trunk table")
+    return TrunkRows(str(p), "csv", t.columns, t.rows, t.lines, t.decimal_comma)
+
+
+def _json_rows(p: Path, *, lenient: bool, what: str | None) -> TrunkRows:
+    text = _read_text(p, what)
+    if lenient and not text.strip():
+        return TrunkRows(str(p), "json", (), (), ())
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise FileFormatError(f"not valid JSON ({e.msg}, line {e.lineno})", source=p) from None
+    if not lenient:
+        records = doc.get("trunks") if isinstance(doc, dict) else None
+        if not isinstance(records, list) or not all(isinstance(r, dict) for r in records):
+            raise FileFormatError("expected an object with a 'trunks' list", source=p, field="trunks")
+    else:
+        records = doc
+        if isinstance(doc, dict):
+            records = next((doc[k] for k in ("trunks", "fixes", "rows") if isinstance(doc.get(k), list)), None)
+        if not isinstance(records, list) or not all(isinstance(r, dict) for r in records):
+            raise FileFormatError("expected a list of trunk records (or {\"trunks\": [...]})", source=p,
+                                  field="trunks")
+    columns: dict[str, None] = {}
+    cells = []
+    for r in records:
+        row = {str(k).strip(): v for k, v in r.items()}
+        columns.update(dict.fromkeys(row))
+        cells.append(row)
+    return TrunkRows(str(p), "json", tuple(columns), tuple(cells), tuple(range(1, len(cells) + 1)))
+
+
+_READERS = {"csv": _csv_rows, "json": _json_rows}
+
+
+def _check_required(rows: TrunkRows, required: Sequence[str]) -> None:
+    if rows.format == "csv":
+        missing = [c for c in required if not rows.has(c)]
+        if missing and not rows.columns:
+            raise FileFormatError("empty file (no header)", source=rows.source)
+        if missing:
+            raise FileFormatError(f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
+                                  f"(the header has: {', '.join(rows.columns)})", source=rows.source,
+                                  field="header")
+        return
+    for i, rec in enumerate(rows.cells):       # JSON: every record carries the required keys
+        missing = [c for c in required if rows.key(c) not in rec]
+        if missing:
+            raise FileFormatError(f"missing field{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
+                                  "in the trunk records", source=rows.source, field=rows.where(i, missing[0]))
+
+
+def read_trunk_rows(path: str | os.PathLike, *, lenient: bool = False, require: Sequence[str] = (),
+                    what: str | None = None, format: str | None = None) -> TrunkRows:
+    """Read a trunk table's rows (see the module doc for the formats and the two modes).
+
+    Parameters
+    ----------
+    path : path-like
+    lenient : bool
+        Accept other tables of trunk positions besides ``locate``'s output (module doc).
+    require : column names every row must have (``("x_m", "z_m")`` for the report)
+    what : what the file is, for messages (``"measured file"``: "measured file not found")
+    format : one of :data:`TRUNK_FORMATS`; default from the suffix, else the content
+
+    Raises
+    ------
+    FileFormatError
+        When the file is missing, unreadable, malformed, or lacks a required column.
+    """
+    p = Path(path)
+    rows = _READERS[trunk_format(p, format, sniff=True)](p, lenient=lenient, what=what)
+    _check_required(rows, require)
+    return rows
+
+
+def _fix(rows: TrunkRows, i: int) -> TrunkFix:
+    vals: dict[str, Any] = {}
+    for n in FIELDS:
+        if n in _TEXT:
+            vals[n] = rows.text(i, n) or ""
+        elif n in _INT:
+            vals[n] = rows.integer(i, n)
+        else:
+            vals[n] = rows.number(i, n)
     if vals["status"] not in STATUSES:
-        raise FileFormatError(f"line {line}: unknown status {vals['status']!r}", source=source,
-                              field="status")
+        raise FileFormatError(f"unknown status {vals['status']!r} (expected {', '.join(STATUSES)})",
+                              source=rows.source, field=rows.where(i, "status"))
     return TrunkFix(**vals)
 
 
-def read_trunks(path: str | os.PathLike) -> list[TrunkFix]:
-    """Read a trunk table written by :func:`write_trunks` (CSV or JSON, by content)."""
-    p = Path(path)
-    if not p.is_file():
-        raise FileFormatError("no such file", source=p)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as e:
-        raise FileFormatError(f"cannot read: {e}", source=p) from None
-    if text.lstrip().startswith("{"):
-        try:
-            doc = json.loads(text)
-        except json.JSONDecodeError as e:
-            raise FileFormatError(f"not valid JSON: {e}", source=p) from None
-        rows = doc.get("trunks") if isinstance(doc, dict) else None
-        if not isinstance(rows, list):
-            raise FileFormatError("expected an object with a 'trunks' list", source=p, field="trunks")
-        return [_fix(r, p, i + 1) for i, r in enumerate(rows)]
-    reader = csv.DictReader(io.StringIO(text))
-    if reader.fieldnames is None:
-        raise FileFormatError("empty file (no header)", source=p)
-    return [_fix(r, p, i + 2) for i, r in enumerate(reader)]
+def read_trunks(path: str | os.PathLike, *, format: str | None = None) -> list[TrunkFix]:
+    """Read a trunk table written by :func:`write_trunks` (strict: every column of the contract)."""
+    rows = read_trunk_rows(path, require=FIELDS, format=format)
+    return [_fix(rows, i) for i in range(len(rows))]

@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import FileFormatError, ValidationError
-from .tables import normalize_id, parse_float, read_csv_table
+from .csvtable import normalize_id, parse_float, read_csv_table
 
 __all__ = ["DISTANCE_KINDS", "TruthFile", "read_truth", "truth_from_records"]
 
