@@ -81,7 +81,9 @@ def test_board_file_round_trip_and_errors(tmp_path):
 
 
 # ------------------------------------------------------------------------------- stereoloc board
-from stereoloc.boardprint import board_layout, render_png_array, write_board_print  # noqa: E402
+from stereoloc.boardprint import board_layout  # noqa: E402
+from stereoloc.cli.board import write_board_print  # noqa: E402
+from stereoloc.plots.board import render_png_array  # noqa: E402
 
 #: At 10 px per mm a layout edge lands within half a pixel of OpenCV's own drawing.
 RASTER_MISMATCH_MAX = 0.01

@@ -37,8 +37,48 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
+#: The layout's parameters (a ValidationError's field) -> this command's flags.
+FLAG_OF_FIELD = {"margin_mm": "--margin-mm", "page": "--page"}
+
+
+def write_board_print(board, path, *, margin_mm: float = 15.0, page: str = "fit", dpi: float = 300.0):
+    """Write a printable board; the format follows the suffix (``.svg``, ``.pdf``, ``.png``).
+
+    The glue of three layers: the layout (:func:`stereoloc.boardprint.board_layout`), the
+    drawing (:mod:`stereoloc.plots.board`) and the writing (:mod:`stereoloc.io.boardprint`).
+    Returns ``(path, layout)``.
+    """
+    from pathlib import Path
+
+    import numpy as np
+
+    from ..boardprint import board_layout
+    from ..errors import ValidationError
+    from ..io import boardprint as out
+    from ..plots import board as draw
+
+    p = Path(path)
+    suf = p.suffix.lower()
+    if suf not in (".svg", ".pdf", ".png"):
+        raise ValidationError(f"unknown output type {suf or '(none)'!r}: use .svg, .pdf or .png", field="-o")
+    if not (np.isfinite(dpi) and 50 <= dpi <= 2400):
+        raise ValidationError(f"must be in [50, 2400], got {dpi}", field="--dpi")
+    try:
+        layout = board_layout(board, margin_mm=margin_mm, page=page)
+    except ValidationError as e:
+        if e.source is None and e.field in FLAG_OF_FIELD:
+            e.field = FLAG_OF_FIELD[e.field]
+        raise
+    if suf == ".svg":
+        out.write_svg(p, draw.board_svg(layout))
+    elif suf == ".pdf":
+        out.write_figure_pdf(p, draw.board_figure(layout))
+    else:
+        out.write_png_dpi(p, draw.render_png_array(layout, dpi), dpi)
+    return p, layout
+
+
 def run(args) -> int:
-    from ..boardprint import write_board_print
     from .boardopts import board_from_args
 
     board = board_from_args(args)
