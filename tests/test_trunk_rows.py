@@ -104,6 +104,10 @@ def test_format_dispatch_in_one_place(tmp_path):
     p = write_trunks(tmp_path / "t.txt", FIXES, format="json")
     assert trunk_format(p) == "csv" and trunk_format(p, sniff=True) == "json"
     from_json, from_csv = read_trunks(p), read_trunks(write_trunks(tmp_path / "t.csv", FIXES))
+    for a, b in zip(from_json, FIXES, strict=True):        # JSON keeps every float exactly
+        for n in FIELDS:
+            va, vb = getattr(a, n), getattr(b, n)
+            assert va == vb or (isinstance(vb, float) and math.isnan(va) and math.isnan(vb)), n
     for a, b in zip(from_json, from_csv, strict=True):
         for n in FIELDS:
             va, vb = getattr(a, n), getattr(b, n)
