@@ -164,7 +164,7 @@ class TrunkRows:
         if v is None:
             return None
         s = v if isinstance(v, str) else (json.dumps(v) if isinstance(v, (list, dict)) else str(v))
-        return s or None
+        return s.strip() or None
 
     def number(self, i: int, column: str) -> float:
         """The cell as a float; NaN when the column is absent or the cell one of the NaN tokens."""
@@ -233,6 +233,9 @@ def _json_rows(p: Path, *, lenient: bool, what: str | None) -> TrunkRows:
     return TrunkRows(str(p), "json", tuple(columns), tuple(cells), tuple(range(1, len(cells) + 1)))
 
 
+#: One reader of rows per format: ``(path, *, lenient, what) -> TrunkRows``. A new format (Parquet)
+#: adds its reader here, its writer to ``_WRITERS``, its name to TRUNK_FORMATS and its suffix to
+#: ``_SUFFIX_FORMAT``; read_trunks, the report and navline then read it with no other change.
 _READERS = {"csv": _csv_rows, "json": _json_rows}
 
 
