@@ -2,7 +2,7 @@
 docs/locating.md). The report (:func:`stereoloc.io.tables.read_measured`) and ``navline``
 (:func:`stereoloc.io.navfiles.read_trunk_points`) read through here too.
 
-Columns, in order (:data:`stereoloc.localisation.FIELDS`)::
+Columns, in order (``stereoloc.localisation.FIELDS``)::
 
     image,det_id,u_px,v_px,score,disparity_px,X_m,Y_m,Z_m,x_m,z_m,distance_m,
     sigma_x_m,sigma_z_m,sigma_distance_m,diameter_m,axis_x_m,axis_z_m,status,flags
@@ -37,13 +37,15 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import TYPE_CHECKING, Any, Iterable, Sequence
 
 from ..errors import FileFormatError
-from ..localisation import FIELDS, STATUSES, TrunkFix
 from .atomic import write_text_atomic
 from .csvtable import NAN_TOKENS, parse_csv_text, parse_float
 from .jsonio import dumps
+
+if TYPE_CHECKING:
+    from ..localisation import TrunkFix
 
 __all__ = ["write_trunks", "read_trunks", "read_trunk_rows", "trunk_format", "TrunkRows", "trunks_to_csv",
            "TRUNK_FORMATS", "SCHEMA_VERSION"]
@@ -53,6 +55,15 @@ SCHEMA_VERSION = 1
 #: Suffix -> format, for writing (default csv) and reading (else sniffed from the content).
 _SUFFIX_FORMAT = {".csv": "csv", ".json": "json"}
 _TEXT = {"image", "status", "flags"}
+
+
+def _contract():
+    """The columns, statuses and value of locate's output. Imported on use: the report and
+    navline read trunk tables without loading the localisation stage (its OpenCV import is
+    ~130 ms measured); once TrunkFix lives in a light value module, import it at the top."""
+    from ..localisation import FIELDS, STATUSES, TrunkFix
+
+    return FIELDS, STATUSES, TrunkFix
 _INT = {"det_id"}
 
 
@@ -91,6 +102,7 @@ def _cell(name: str, value) -> str:
 
 def trunks_to_csv(fixes: Iterable[TrunkFix]) -> str:
     """The CSV text of ``fixes`` (header + one row each)."""
+    FIELDS = _contract()[0]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(FIELDS)
@@ -104,6 +116,7 @@ def _write_csv(p: Path, fixes: list[TrunkFix]) -> Path:
 
 
 def _write_json(p: Path, fixes: list[TrunkFix]) -> Path:
+    FIELDS = _contract()[0]
     doc = {"schema_version": SCHEMA_VERSION, "columns": list(FIELDS),
            "trunks": [{n: getattr(f, n) for n in FIELDS} for f in fixes]}
     return write_text_atomic(p, dumps(doc))
@@ -281,6 +294,7 @@ def read_trunk_rows(path: str | os.PathLike, *, lenient: bool = False, require: 
 
 
 def _fix(rows: TrunkRows, i: int) -> TrunkFix:
+    FIELDS, STATUSES, TrunkFix = _contract()
     vals: dict[str, Any] = {}
     for n in FIELDS:
         if n in _TEXT:
@@ -297,5 +311,5 @@ def _fix(rows: TrunkRows, i: int) -> TrunkFix:
 
 def read_trunks(path: str | os.PathLike, *, format: str | None = None) -> list[TrunkFix]:
     """Read a trunk table written by :func:`write_trunks` (strict: every column of the contract)."""
-    rows = read_trunk_rows(path, require=FIELDS, format=format)
+    rows = read_trunk_rows(path, require=_contract()[0], format=format)
     return [_fix(rows, i) for i in range(len(rows))]
