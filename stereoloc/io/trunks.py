@@ -55,6 +55,7 @@ SCHEMA_VERSION = 1
 #: Suffix -> format, for writing (default csv) and reading (else sniffed from the content).
 _SUFFIX_FORMAT = {".csv": "csv", ".json": "json"}
 _TEXT = {"image", "status", "flags"}
+_INT = {"det_id"}
 
 
 def _contract():
@@ -64,7 +65,6 @@ def _contract():
     from ..localisation import FIELDS, STATUSES, TrunkFix
 
     return FIELDS, STATUSES, TrunkFix
-_INT = {"det_id"}
 
 
 def trunk_format(path: str | os.PathLike, format: str | None = None, *, sniff: bool = False) -> str:
@@ -74,8 +74,8 @@ def trunk_format(path: str | os.PathLike, format: str | None = None, *, sniff: b
     if format is not None:
         fmt = format.lower()
         if fmt not in TRUNK_FORMATS:
-            raise FileFormatError(f"unknown trunk table format {fmt!r}; use {' or '.join(TRUNK_FORMATS)}",
-                                  source=p, field="format")
+            raise FileFormatError(f"unknown trunk table format {fmt!r}; use {', '.join(TRUNK_FORMATS[:-1])} "
+                                  f"or {TRUNK_FORMATS[-1]}", source=p, field="format")
         return fmt
     fmt = _SUFFIX_FORMAT.get(p.suffix.lower())
     if fmt == "json" or not sniff:
