@@ -174,6 +174,13 @@ def test_export_without_image_size_says_the_flag(cli, tmp_path):
                    "image_size: the rig has no image size", "(give --image-size WxH)")
 
 
+def test_export_choices_are_the_library_formats():
+    from stereoloc.cli import rig as cli_rig
+    from stereoloc.io.rig import EXPORT_FORMATS
+
+    assert cli_rig.EXPORT_FORMATS == EXPORT_FORMATS
+
+
 def test_help_is_instant_and_has_examples(cli):
     code, out, err = cli("rig", "--help")
     assert code == 0 and "Example" in out and "import" in out

@@ -6,6 +6,10 @@ import sys
 
 HELP = "show, import, export or rescale a stereo rig file"
 
+#: What ``rig export --to`` writes (as :data:`stereoloc.io.rig.EXPORT_FORMATS`; kept here so that
+#: ``--help`` does not import the I/O package; tests/test_cli_rig.py checks they agree).
+EXPORT_FORMATS = ("opencv", "ros", "kalibr", "stereoloc")
+
 DESCRIPTION = """\
 Inspect and convert stereo rig calibrations.
 
@@ -81,7 +85,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     e.add_argument("rig", metavar="RIG", help="rig file or folder (any importable format)")
     e.add_argument("outdir", metavar="OUTDIR", help="folder to write into")
-    e.add_argument("--to", required=True, choices=("opencv", "ros", "kalibr", "stereoloc"),
+    e.add_argument("--to", required=True, choices=EXPORT_FORMATS,
                    help="opencv: intrinsics.yml + extrinsics.yml; ros: left.yaml + right.yaml; "
                         "kalibr: camchain.yaml; stereoloc: rig.yaml")
     _add_size_unit(e)

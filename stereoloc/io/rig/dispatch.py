@@ -174,4 +174,4 @@ def export_rig(rig: StereoRig, to: str, outdir: str | os.PathLike) -> tuple[Path
         return (write_kalibr_rig(rig, out / "camchain.yaml"),)
     if to == "stereoloc":
         return (save_rig(rig, out / "rig.yaml"),)
-    raise ValidationError(f"unknown format {to!r} (opencv, ros, kalibr, stereoloc)", field="to")
+    raise ValidationError(f"unknown format {to!r} ({', '.join(EXPORT_FORMATS)})", field="to")
