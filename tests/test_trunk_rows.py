@@ -122,3 +122,17 @@ def test_format_dispatch_in_one_place(tmp_path):
         read_trunk_rows(tmp_path / "none.csv")
     with pytest.raises(FileFormatError, match="measured file not found"):
         read_trunk_rows(tmp_path / "none.json", what="measured file")
+
+
+def test_camera_X_m_never_stands_in_for_ground_x_m(tmp_path):
+    """Names match ignoring case (IMAGE is image), except X_m/x_m and Z_m/z_m: the camera frame
+    and the ground frame G differ only in the case of the letter."""
+    p = tmp_path / "cam.csv"
+    p.write_text("X_m,Z_m,IMAGE\n1,4,a\n")
+    rows = read_trunk_rows(p, lenient=True)
+    assert rows.text(0, "image") == "a" and rows.number(0, "X_m") == 1.0
+    assert not rows.has("x_m") and not rows.has("z_m") and math.isnan(rows.number(0, "x_m"))
+    with pytest.raises(FileFormatError, match="missing columns x_m, z_m"):
+        read_measured(p)
+    with pytest.raises(FileFormatError, match="no trunk positions"):
+        read_trunk_points(p)

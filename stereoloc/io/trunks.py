@@ -56,6 +56,8 @@ SCHEMA_VERSION = 1
 _SUFFIX_FORMAT = {".csv": "csv", ".json": "json"}
 _TEXT = {"image", "status", "flags"}
 _INT = {"det_id"}
+#: Lower-cased names of columns that differ only in case (X_m camera frame, x_m ground frame G).
+_CASE_SENSITIVE = frozenset({"x_m", "z_m"})
 
 
 def _contract():
@@ -139,8 +141,7 @@ class TrunkRows:
 
     ``cells[i]`` maps column names to the cell (text from CSV; a JSON value); ``lines[i]`` is
     the row's line in a CSV file or its record number (from 1) in JSON. Columns are looked up
-    by name, else by the one name equal to it ignoring case (``X_m`` never stands in when
-    ``x_m`` exists).
+    as :meth:`key` says.
     """
 
     source: str
@@ -154,8 +155,13 @@ class TrunkRows:
         return len(self.cells)
 
     def key(self, column: str) -> str | None:
+        """The header name for ``column``: the exact name, else the one name equal to it ignoring
+        case (``IMAGE`` for ``image``), except for the contract's names that differ only in case:
+        ``X_m``/``x_m`` and ``Z_m``/``z_m`` (camera frame vs ground frame G) must be spelled exactly."""
         if column in self.columns:
             return column
+        if column.lower() in _CASE_SENSITIVE:
+            return None
         folded = [c for c in self.columns if c.lower() == column.lower()]
         return folded[0] if len(folded) == 1 else None
 
@@ -210,8 +216,8 @@ def _read_text(p: Path, what: str | None) -> str:
 
 def _csv_rows(p: Path, *, lenient: bool, what: str | None) -> TrunkRows:
     text = _read_text(p, what)
-    if not text.strip():
-        if not lenient:
+    if not any(ln.strip() and not ln.lstrip().startswith("#") for ln in text.splitlines()):
+        if not lenient:                 # no header: nothing but blank and comment lines
             raise FileFormatError("empty file (no header)", source=p)
         return TrunkRows(str(p), "csv", (), (), ())
     t = parse_csv_text(text, p, what=what or "trunk table")
@@ -252,11 +258,12 @@ def _json_rows(p: Path, *, lenient: bool, what: str | None) -> TrunkRows:
 _READERS = {"csv": _csv_rows, "json": _json_rows}
 
 
-def _check_required(rows: TrunkRows, required: Sequence[str]) -> None:
+def _check_required(rows: TrunkRows, required: Sequence[str], what: str | None) -> None:
     if rows.format == "csv":
         missing = [c for c in required if not rows.has(c)]
         if missing and not rows.columns:
-            raise FileFormatError("empty file (no header)", source=rows.source)
+            raise FileFormatError(f"empty {what}: no header line" if what else "empty file (no header)",
+                                  source=rows.source)
         if missing:
             raise FileFormatError(f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
                                   f"(the header has: {', '.join(rows.columns)})", source=rows.source,
@@ -289,7 +296,7 @@ def read_trunk_rows(path: str | os.PathLike, *, lenient: bool = False, require: 
     """
     p = Path(path)
     rows = _READERS[trunk_format(p, format, sniff=True)](p, lenient=lenient, what=what)
-    _check_required(rows, require)
+    _check_required(rows, require, what)
     return rows
 
 
