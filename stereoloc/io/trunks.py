@@ -259,7 +259,7 @@ _READERS = {"csv": _csv_rows, "json": _json_rows}
 
 
 def _check_required(rows: TrunkRows, required: Sequence[str], what: str | None) -> None:
-    if rows.format == "csv":
+    if rows.format != "json":                  # a table with a header (CSV; Parquet)
         missing = [c for c in required if not rows.has(c)]
         if missing and not rows.columns:
             raise FileFormatError(f"empty {what}: no header line" if what else "empty file (no header)",
