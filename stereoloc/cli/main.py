@@ -18,7 +18,7 @@ import importlib.util
 import sys
 
 #: Subcommands in the order the data flows; a module that does not exist yet is skipped.
-COMMANDS = ("rig", "board", "sim", "calibrate", "locate", "detect", "evaldet", "report",
+COMMANDS = ("rig", "board", "sim", "extract", "calibrate", "locate", "detect", "evaldet", "report",
             "navline", "demo")
 
 

@@ -1,0 +1,189 @@
+"""stereoloc.io.bags: stamp pairing (planted drops, ties, drift) and reading ROS 1 / ROS 2 bags."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bagsynth import compressed_msg, frame, image_msg, typestore, write_bag
+from stereoloc.errors import FileFormatError, ValidationError
+from stereoloc.io.bags import iter_bag_pairs, pair_stamps, scan_bag
+
+MS = 1_000_000
+T0 = 1_700_000_000 * 1_000_000_000
+
+
+# -- pair_stamps ---------------------------------------------------------------------------------
+def test_pair_stamps_identical_and_dropped():
+    left = [T0 + k * 33 * MS for k in range(10)]
+    right = [t for k, t in enumerate(left) if k not in (3, 7)]          # two right frames dropped
+    pairs, ul, ur = pair_stamps(left, right, 10 * MS)
+    assert len(pairs) == 8 and ul == [3, 7] and ur == []
+    assert all(left[i] == right[j] for i, j in pairs)
+
+
+def test_pair_stamps_drift_within_and_beyond_the_gate():
+    # The right clock drifts 1 ms per frame: frames 0..10 pair (skew <= 10 ms), 11.. do not.
+    left = [T0 + k * 50 * MS for k in range(15)]
+    right = [T0 + k * 50 * MS + k * MS for k in range(15)]
+    pairs, ul, ur = pair_stamps(left, right, 10 * MS)
+    assert pairs == [(k, k) for k in range(11)]
+    assert ul == list(range(11, 15)) and ur == list(range(11, 15))
+
+
+def test_pair_stamps_unordered_input_and_one_to_one():
+    left = [T0 + 66 * MS, T0, T0 + 33 * MS]
+    right = [T0 + 34 * MS, T0 + 1 * MS, T0 + 2 * MS, T0 + 65 * MS]     # two rights near left T0
+    pairs, ul, ur = pair_stamps(left, right, 10 * MS)
+    assert pairs == [(1, 1), (2, 0), (0, 3)]                          # sorted by left stamp
+    assert ul == [] and ur == [2]
+
+
+def test_pair_stamps_tie_goes_to_the_earlier_frame():
+    left = [T0]
+    right = [T0 - 5 * MS, T0 + 5 * MS]
+    pairs, ul, ur = pair_stamps(left, right, 10 * MS)
+    assert pairs == [(0, 0)] and ur == [1]
+
+
+def test_pair_stamps_most_pairs_beats_greedy_nearest():
+    # The nearest partner of l0 is r1, but taking it would strand l1 and r0: the optimal
+    # one-to-one pairing takes (l0, r0) and (l1, r1).
+    left = [T0, T0 + 8 * MS]
+    right = [T0 - 6 * MS, T0 + 3 * MS]
+    pairs, ul, ur = pair_stamps(left, right, 6 * MS)
+    assert pairs == [(0, 0), (1, 1)] and ul == [] and ur == []
+
+
+def test_pair_stamps_long_chain_is_cut_but_pairs_all():
+    # A tolerance wider than the frame spacing chains all frames into one cluster.
+    left = [T0 + k * 5 * MS for k in range(1000)]
+    right = [t + 2 * MS for t in left]
+    pairs, ul, ur = pair_stamps(left, right, 10 * MS)
+    assert len(pairs) >= 998 and all(abs(left[i] - right[j]) <= 10 * MS for i, j in pairs)
+
+
+def test_pair_stamps_rejects_negative_gate():
+    with pytest.raises(ValidationError, match="max_skew"):
+        pair_stamps([0], [0], -1)
+
+
+# -- reading bags --------------------------------------------------------------------------------
+def _raw_stereo(ts, n, encoding, shape, *, ros1=False, skew_ms=0.0, drop_right=(), dtype=np.uint8,
+                log_jitter=False, pad=0):
+    msgs = []
+    for k in range(n):
+        t = T0 + k * 100 * MS
+        msgs.append(("/left", t + (5 * MS if log_jitter and k % 2 else 0),
+                     image_msg(ts, frame(k, shape, 0, dtype), encoding, t, ros1=ros1, pad=pad)))
+        if k not in drop_right:
+            tr = t + int(skew_ms * MS)
+            msgs.append(("/right", tr, image_msg(ts, frame(k, shape, 1, dtype), encoding, tr, ros1=ros1,
+                                                 pad=pad)))
+    msgs.sort(key=lambda m: m[1])
+    return msgs
+
+
+@pytest.mark.parametrize("ros1", [False, True], ids=["ros2", "ros1"])
+@pytest.mark.parametrize("encoding,shape", [("mono8", (20, 30)), ("bgr8", (20, 30, 3))])
+def test_raw_bag_pairs_pixel_identical(tmp_path, ros1, encoding, shape):
+    ts = typestore(ros1)
+    bag = write_bag(tmp_path / ("b.bag" if ros1 else "b"),
+                    _raw_stereo(ts, 6, encoding, shape, ros1=ros1, skew_ms=3, drop_right=(2,), pad=3),
+                    ros1=ros1)
+    pairing = scan_bag(bag, "/left", "/right")
+    assert (pairing.n_pairs, pairing.unmatched_left, pairing.unmatched_right) == (5, 1, 0)
+    got = list(iter_bag_pairs(bag, "/left", "/right", pairing=pairing))
+    assert [p.index for p in got] == list(range(5)) and got[0].name == "000000"
+    for p, k in zip(got, (0, 1, 3, 4, 5)):
+        assert np.array_equal(p.left, frame(k, shape, 0)) and np.array_equal(p.right, frame(k, shape, 1))
+        assert p.left_stamp_ns == T0 + k * 100 * MS and p.right_stamp_ns == p.left_stamp_ns + 3 * MS
+
+
+def test_rgb8_becomes_bgr_and_mono16_keeps_depth(tmp_path):
+    ts = typestore()
+    rgb = frame(0, (10, 12, 3))
+    m16 = frame(1, (10, 12), 0, np.uint16)
+    msgs = [("/left", T0, image_msg(ts, rgb, "rgb8", T0)), ("/right", T0, image_msg(ts, m16, "mono16", T0))]
+    bag = write_bag(tmp_path / "b", msgs)
+    (p,) = iter_bag_pairs(bag, "/left", "/right")
+    assert np.array_equal(p.left, rgb[:, :, ::-1])
+    assert p.right.dtype == np.uint16 and np.array_equal(p.right, m16)
+
+
+def test_bayer_is_demosaiced_like_opencv(tmp_path):
+    import cv2
+
+    ts = typestore()
+    mosaic = frame(0, (16, 16))
+    msgs = [("/l", T0, image_msg(ts, mosaic, "bayer_rggb8", T0)), ("/r", T0, image_msg(ts, mosaic, "mono8", T0))]
+    (p,) = iter_bag_pairs(write_bag(tmp_path / "b", msgs), "/l", "/r")
+    assert p.left.shape == (16, 16, 3)
+    assert np.array_equal(p.left, cv2.cvtColor(mosaic, cv2.COLOR_BayerBG2BGR))
+
+
+def test_compressed_png_exact_and_jpeg_decoded(tmp_path):
+    import cv2
+
+    ts = typestore()
+    msgs = []
+    for k in range(4):
+        t = T0 + k * 100 * MS
+        ok, png = cv2.imencode(".png", frame(k, (20, 24, 3)))
+        ok2, jpg = cv2.imencode(".jpg", frame(k, (20, 24, 3), 1), [cv2.IMWRITE_JPEG_QUALITY, 90])
+        msgs += [("/l", t, compressed_msg(ts, png.tobytes(), "png", t)),
+                 ("/r", t + MS, compressed_msg(ts, jpg.tobytes(), "bgr8; jpeg compressed bgr8", t + MS))]
+    bag = write_bag(tmp_path / "b", msgs)
+    got = list(iter_bag_pairs(bag, "/l", "/r", max_skew_ms=2))
+    assert len(got) == 4
+    for k, p in enumerate(got):
+        assert np.array_equal(p.left, frame(k, (20, 24, 3)))
+        _, jpg = cv2.imencode(".jpg", frame(k, (20, 24, 3), 1), [cv2.IMWRITE_JPEG_QUALITY, 90])
+        assert np.array_equal(p.right, cv2.imdecode(jpg, cv2.IMREAD_UNCHANGED))
+
+
+def test_header_order_not_bag_order(tmp_path):
+    # Left messages arrive late in the bag (log time jitter): pairs still come out in stamp order.
+    ts = typestore()
+    bag = write_bag(tmp_path / "b", _raw_stereo(ts, 6, "mono8", (8, 8), log_jitter=True))
+    got = list(iter_bag_pairs(bag, "/left", "/right"))
+    assert [p.left_stamp_ns for p in got] == sorted(p.left_stamp_ns for p in got)
+    assert all(np.array_equal(p.left, frame(k, (8, 8), 0)) for k, p in enumerate(got))
+
+
+def test_missing_topic_names_bag_and_topics(tmp_path):
+    ts = typestore()
+    bag = write_bag(tmp_path / "b", _raw_stereo(ts, 2, "mono8", (8, 8)))
+    with pytest.raises(FileFormatError) as e:
+        scan_bag(bag, "/left", "/cam/right")
+    msg = str(e.value)
+    assert str(bag) in msg and "/cam/right" in msg and "/left, /right" in msg and "\n" not in msg
+
+
+def test_unknown_encoding_names_topic(tmp_path):
+    ts = typestore()
+    img = np.zeros((4, 4), np.float32)
+    msgs = [("/l", T0, image_msg(ts, img, "32FC1", T0)), ("/r", T0, image_msg(ts, img, "32FC1", T0))]
+    bag = write_bag(tmp_path / "b", msgs)
+    with pytest.raises(FileFormatError, match=r"topic /l: unknown image encoding '32FC1'"):
+        list(iter_bag_pairs(bag, "/l", "/r"))
+
+
+def test_not_a_bag_and_wrong_type(tmp_path):
+    junk = tmp_path / "junk.bag"
+    junk.write_bytes(b"not a bag at all")
+    with pytest.raises(FileFormatError, match="not a readable ROS 1 or ROS 2 bag"):
+        scan_bag(junk, "/l", "/r")
+    with pytest.raises(FileFormatError, match="no such bag"):
+        scan_bag(tmp_path / "nothing.bag", "/l", "/r")
+    ts = typestore()
+    s = ts.types["std_msgs/msg/String"](data="x")
+    bag = write_bag(tmp_path / "b", [("/l", T0, s), ("/r", T0, s)])
+    with pytest.raises(FileFormatError, match="carries std_msgs/msg/String"):
+        scan_bag(bag, "/l", "/r")
+
+
+def test_same_topic_and_bad_skew_rejected(tmp_path):
+    with pytest.raises(ValidationError, match="same topic"):
+        scan_bag(tmp_path, "/l", "/l")
+    with pytest.raises(ValidationError, match="max-skew-ms"):
+        scan_bag(tmp_path, "/l", "/r", max_skew_ms=-1)
