@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-HELP = "positioning-error tables of measured trunks against surveyed (laser) positions"
+HELP = "error tables of measured trunks (or a tree map) against surveyed positions"
 
 DESCRIPTION = """\
 Match measured trunk positions (the output of 'stereoloc locate', or any CSV with x_m, z_m and
@@ -17,27 +17,43 @@ and errors per distance bin.
 Matching is per image (or group) by an optimal one-to-one assignment in the ground frame with
 a distance gate, or with --match id by an 'id' column on both sides (locate's det_id is a box
 index, never a trunk id). Rows whose status is not ok are left out and counted by status.
-Where both sides give distance_m it is compared as given; otherwise distance = hypot(x, z)."""
+Where both sides give distance_m it is compared as given; otherwise distance = hypot(x, z).
+
+With --map trees.csv (the output of 'stereoloc map') instead of --measured, the truth is a
+survey of tree positions (x_m, z_m or easting_m, northing_m; id optional): the map's ok trees
+are matched to it by position (gate 0.25 m by default) and the report lists the error per
+tree (dx, dz, distance, error/sigma), the missed, duplicated, mislocated and false trees, the
+tree counts per row and a summary (RMS error, recall, precision, RMS error/sigma). --align
+first fits the rigid 2D motion from the survey's frame into the map's (robust, iterated with
+the matching), for a survey in another frame."""
 
 EPILOG = """\
 Example:
   stereoloc report --measured trunks.csv --truth truth.csv
   stereoloc report --measured trunks.csv --truth truth.yaml --match id --format latex -o errors.tex
-  stereoloc report --measured trunks.csv --truth truth.csv --rig rig.yaml --plots report-plots"""
+  stereoloc report --measured trunks.csv --truth truth.csv --rig rig.yaml --plots report-plots
+  stereoloc report --map map/trees.csv --truth trees_truth.csv
+  stereoloc report --map map/trees.csv --truth rtk_survey.csv --align -o map_errors.md"""
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("report", help=HELP, description=DESCRIPTION, epilog=EPILOG,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--measured", required=True, metavar="FILE",
-                   help="measured trunks: locate's CSV/JSON, or a CSV with x_m, z_m[, id, image, distance_m]")
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--measured", metavar="FILE",
+                      help="measured trunks: locate's CSV/JSON, or a CSV with x_m, z_m[, id, image, distance_m]")
+    what.add_argument("--map", metavar="TREES_CSV",
+                      help="a tree map: the trees.csv of 'stereoloc map' (then --truth is a survey of trees)")
     p.add_argument("--truth", required=True, metavar="FILE",
-                   help="surveyed trunks: CSV or YAML (docs/field-protocol.md)")
+                   help="surveyed trunks: CSV or YAML (docs/field-protocol.md); with --map, a CSV of "
+                        "tree positions")
+    p.add_argument("--align", action="store_true",
+                   help="with --map: fit the rigid 2D motion from the survey's frame into the map's first")
     p.add_argument("--match", choices=("position", "id"), default="position",
                    help="match by position in the ground frame (default) or by an id column on both sides")
-    p.add_argument("--gate-m", type=float, default=0.5, metavar="M",
+    p.add_argument("--gate-m", type=float, default=None, metavar="M",
                    help="largest distance between a measurement and its trunk when matching by position "
-                        "(default: 0.5)")
+                        "(default: 0.5; with --map 0.25)")
     p.add_argument("--format", choices=("markdown", "csv", "latex", "json"), default=None,
                    help="output format (default: from the -o suffix .md/.csv/.tex/.json, else markdown)")
     p.add_argument("-o", "--output", metavar="FILE", help="write the report to FILE instead of printing it")
@@ -63,6 +79,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args) -> int:
     from ..errors import ValidationError
+
+    if args.map:
+        return _run_map(args)
+    if args.align:
+        raise ValidationError("aligning is for a tree map (give --map)", field="--align")
+    if args.gate_m is None:
+        args.gate_m = 0.5
     from ..evaluation import evaluate, focal_baseline_from_rig
     from ..io.tables import format_from_suffix, format_report, read_measured, write_report
     from ..io.truth import read_truth
@@ -118,6 +141,38 @@ def run(args) -> int:
         # With the report on stdout, keep stdout clean for pipes: say it on stderr.
         print(f"wrote {len(paths)} plots to {args.plots} ({', '.join(p.name for p in paths)})",
               file=sys.stdout if args.output else sys.stderr)
+    return 0
+
+
+def _run_map(args) -> int:
+    from ..errors import ValidationError
+    from ..evaluation_map import DEFAULT_MAP_GATE_M, evaluate_map
+    from ..io.mapreport import format_map_report, write_map_report
+    from ..io.survey import read_survey_csv, read_trees_csv
+    from ..io.tables import format_from_suffix
+
+    for opt, default in (("match", "position"), ("plots", None), ("rig", None), ("focal_px", None),
+                         ("baseline_m", None), ("distance_kind", None), ("mount_height_m", None)):
+        if getattr(args, opt) != default:
+            raise ValidationError("is for trunk reports (--measured), not for --map",
+                                  field="--" + opt.replace("_", "-"))
+    survey = read_survey_csv(args.truth)
+    trees = read_trees_csv(args.map)
+    report = evaluate_map(survey, trees, gate_m=DEFAULT_MAP_GATE_M if args.gate_m is None else args.gate_m,
+                          align=args.align)
+    fmt = args.format or (format_from_suffix(args.output) if args.output else None) or "markdown"
+    s = report.summary
+    if args.output:
+        write_map_report(report, args.output, fmt)
+        print(f"wrote {args.output} ({fmt}: {s['matched']} of {s['surveyed']} surveyed trees matched, "
+              f"{s['missed']} missed, {s['duplicates']} duplicates, {s['false']} false trees)")
+        print(f"RMS error {_m(s['rms_error_m'])}, RMS error/sigma "
+              + ("n/a" if s["rms_err_over_sigma"] != s["rms_err_over_sigma"] else f"{s['rms_err_over_sigma']:.2f}")
+              + (f"; survey aligned: {report.alignment.angle_deg:.3f} deg, "
+                 f"({report.alignment.tx_m:.3f}, {report.alignment.tz_m:.3f}) m" if report.alignment else ""))
+    else:
+        text = format_map_report(report, fmt)
+        sys.stdout.write(text if text.endswith("\n") else text + "\n")
     return 0
 
 

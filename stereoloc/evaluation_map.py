@@ -1,0 +1,503 @@
+"""A tree map against a survey: per-tree errors, missed, duplicated and false trees.
+
+The map is what ``stereoloc map`` writes (``trees.csv``: one tree per row, its trunk axis on the
+ground in the map frame M with its σ); the survey is the trees' positions measured by a total
+station or RTK (ids optional). They are matched **by position**: an optimal one-to-one
+assignment (:func:`stereoloc.evaluation.assign_gated`) of the map's ``ok`` trees to the surveyed
+trees within a gate (0.25 m by default). Then every map tree left over is classified:
+
+- **duplicate**: a surveyed tree that is already matched lies within its *region* (the gate, or
+  3 σ of the map tree: Mahalanobis distance <= 3 with its ``sigma_x_m, sigma_z_m``): the map has
+  that tree twice;
+- **mislocated**: the nearest surveyed tree in its region is unmatched (the map has the tree,
+  but farther off than the gate);
+- **false**: no surveyed tree within its region, ``max(gate, 3 σ)``: a tree that is not there.
+
+Surveyed trees without a match are **missed**. Map trees whose ``status`` is not ``ok``
+(``tentative``: seen once) are left out and counted by status.
+
+When the survey is in another frame (RTK easting/northing, a total station's own axes),
+:func:`align_survey` finds the rigid 2D motion ``T2_map_survey`` first: candidate motions from
+pairs of trees whose spacings agree (RANSAC-like, every candidate scored by the trees it brings
+within the gate), then least squares on the matched trees, iterated with the matching and
+robust to outliers (Huber weights). Only rotation and translation: a survey in another scale or
+handedness is a different problem (a wrong unit or a mirrored axis) and is not hidden.
+
+Stages::
+
+    match_trees(survey, trees, gate_m) -> TreeMatching
+    align_survey(survey, trees, gate_m) -> Alignment
+    evaluate_map(survey, trees, gate_m=0.25, align=False) -> MapReport
+"""
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from .errors import ValidationError
+from .evaluation import assign_gated
+
+__all__ = [
+    "DEFAULT_MAP_GATE_M",
+    "REGION_SIGMAS",
+    "SurveyTree",
+    "MapTree",
+    "TreeMatching",
+    "TreeError",
+    "Alignment",
+    "MapReport",
+    "match_trees",
+    "align_survey",
+    "se2_fit",
+    "evaluate_map",
+]
+
+#: Gate of the matching: a map tree farther than this from a surveyed tree is not that tree.
+#: Trunks stand 1.4 - 2 m apart in a row; the map's errors are centimetres.
+DEFAULT_MAP_GATE_M = 0.25
+#: A map tree "has a true tree nearby" within max(gate, REGION_SIGMAS σ).
+REGION_SIGMAS = 3.0
+OK = "ok"
+_NAN = float("nan")
+
+
+@dataclass(frozen=True)
+class SurveyTree:
+    """A surveyed tree: trunk axis at ``(x_m, z_m)`` in the survey's frame; ``id``, ``row`` and
+    ``diameter_m`` when the survey gives them; ``line`` in the file, for messages."""
+
+    x_m: float
+    z_m: float
+    id: str | None = None
+    row: str | None = None
+    diameter_m: float = _NAN
+    line: int | None = None
+
+    @property
+    def label(self) -> str:
+        return self.id if self.id is not None else f"line {self.line}" if self.line else "?"
+
+
+@dataclass(frozen=True)
+class MapTree:
+    """A tree of the map (a row of ``trees.csv``): trunk axis ``(x_m, z_m)`` in M with its 1-σ
+    ``sigma_x_m, sigma_z_m`` (NaN when unknown), ``diameter_m``, ``observations`` (pairs it was
+    seen in), ``status`` (``ok`` or why not)."""
+
+    x_m: float
+    z_m: float
+    tree_id: str | None = None
+    row: str | None = None
+    sigma_x_m: float = _NAN
+    sigma_z_m: float = _NAN
+    diameter_m: float = _NAN
+    sigma_diameter_m: float = _NAN
+    observations: int = 0
+    status: str = OK
+    line: int | None = None
+
+    @property
+    def label(self) -> str:
+        return self.tree_id if self.tree_id is not None else f"line {self.line}" if self.line else "?"
+
+
+@dataclass(frozen=True)
+class TreeMatching:
+    """The outcome of :func:`match_trees`: ``pairs`` = (survey index, map index, distance) in
+    survey order; ``duplicates`` / ``mislocated`` = (map index, survey index) of the nearest
+    surveyed tree; ``false`` = map indices; ``missed`` = survey indices; ``excluded`` = map trees
+    left out, by status. Map indices point into the full ``trees`` list."""
+
+    pairs: tuple[tuple[int, int, float], ...]
+    missed: tuple[int, ...]
+    duplicates: tuple[tuple[int, int], ...]
+    mislocated: tuple[tuple[int, int], ...]
+    false: tuple[int, ...]
+    excluded: dict[str, int] = field(default_factory=dict)
+    gate_m: float = DEFAULT_MAP_GATE_M
+
+
+@dataclass(frozen=True)
+class TreeError:
+    """One row of the per-tree table (survey minus nothing: ``dx_m = x_map - x_survey`` in M).
+
+    ``err_over_sigma`` = ``sqrt(((dx/σx)^2 + (dz/σz)^2) / 2)``, the per-axis RMS of the
+    normalised error: about 1 for a map whose σ are right."""
+
+    survey_id: str | None
+    tree_id: str | None
+    row: str | None
+    x_survey_m: float
+    z_survey_m: float
+    x_map_m: float
+    z_map_m: float
+    dx_m: float
+    dz_m: float
+    error_m: float
+    sigma_x_m: float
+    sigma_z_m: float
+    err_over_sigma: float
+    observations: int
+    diameter_survey_m: float = _NAN
+    diameter_map_m: float = _NAN
+    diameter_error_m: float = _NAN
+
+
+@dataclass(frozen=True)
+class Alignment:
+    """A rigid 2D motion from the survey's frame into M: ``p_map = R(angle) p_survey + t``.
+
+    ``T2_map_survey`` : (3, 3) float, homogeneous; ``inliers`` = matched trees it was fitted to;
+    ``rms_residual_m`` their RMS distance after the fit; ``iterations`` of match + fit."""
+
+    T2_map_survey: np.ndarray
+    angle_deg: float
+    tx_m: float
+    tz_m: float
+    inliers: int
+    rms_residual_m: float
+    iterations: int
+
+    def apply(self, xz: np.ndarray) -> np.ndarray:
+        """(N, 2) survey points -> (N, 2) points in M."""
+        p = np.asarray(xz, dtype=float).reshape(-1, 2)
+        return p @ self.T2_map_survey[:2, :2].T + self.T2_map_survey[:2, 2]
+
+    def to_dict(self) -> dict:
+        return {"angle_deg": self.angle_deg, "tx_m": self.tx_m, "tz_m": self.tz_m,
+                "inliers": self.inliers, "rms_residual_m": self.rms_residual_m,
+                "iterations": self.iterations,
+                "T2_map_survey": np.asarray(self.T2_map_survey).tolist()}
+
+
+@dataclass(frozen=True)
+class MapReport:
+    """What ``stereoloc report --map`` prints. :meth:`to_dict` is its JSON
+    ``{"summary", "rows", "rows_by_row", "missed", "duplicates", "mislocated", "false", "alignment"}``."""
+
+    rows: tuple[TreeError, ...]
+    summary: dict
+    by_row: tuple[dict, ...]
+    missed: tuple[dict, ...]
+    duplicates: tuple[dict, ...]
+    mislocated: tuple[dict, ...]
+    false: tuple[dict, ...]
+    matching: TreeMatching
+    alignment: Alignment | None = None
+
+    def to_dict(self) -> dict:
+        return {"summary": dict(self.summary), "rows": [asdict(r) for r in self.rows],
+                "rows_by_row": [dict(r) for r in self.by_row],
+                "missed": list(self.missed), "duplicates": list(self.duplicates),
+                "mislocated": list(self.mislocated), "false": list(self.false),
+                "alignment": None if self.alignment is None else self.alignment.to_dict()}
+
+
+# -- matching ----------------------------------------------------------------------------------
+def _xy(items) -> np.ndarray:
+    return np.array([[t.x_m, t.z_m] for t in items], dtype=float).reshape(-1, 2)
+
+
+def _mahalanobis(d: np.ndarray, sx: float, sz: float) -> np.ndarray:
+    """(K, 2) offsets -> (K,) Mahalanobis distances with a diagonal σ (inf when σ unknown)."""
+    if not (math.isfinite(sx) and math.isfinite(sz) and sx > 0 and sz > 0):
+        return np.full(len(d), np.inf)
+    return np.hypot(d[:, 0] / sx, d[:, 1] / sz)
+
+
+def _check_gate(gate_m: float) -> None:
+    if not (isinstance(gate_m, (int, float)) and math.isfinite(gate_m) and gate_m > 0):
+        raise ValidationError(f"must be a positive distance, got {gate_m!r}", field="gate_m")
+
+
+def _valid(trees: Sequence[MapTree]) -> tuple[list[int], dict[str, int]]:
+    keep, excluded = [], Counter()
+    for i, t in enumerate(trees):
+        status = (t.status or OK).strip()
+        if status != OK:
+            excluded[status] += 1
+        elif not (math.isfinite(t.x_m) and math.isfinite(t.z_m)):
+            excluded["no_position"] += 1
+        else:
+            keep.append(i)
+    return keep, dict(sorted(excluded.items()))
+
+
+def match_trees(survey: Sequence[SurveyTree], trees: Sequence[MapTree], *,
+                gate_m: float = DEFAULT_MAP_GATE_M, survey_xz: np.ndarray | None = None) -> TreeMatching:
+    """Match the map's ``ok`` trees to the surveyed ones and classify the rest (module docstring).
+
+    Parameters
+    ----------
+    survey : sequence of SurveyTree
+    trees : sequence of MapTree
+    gate_m : float
+        Largest distance of a matched pair, m.
+    survey_xz : (N, 2) float, optional
+        The survey's positions in M when they differ from the trees' own (after an alignment).
+    """
+    _check_gate(gate_m)
+    S = _xy(survey) if survey_xz is None else np.asarray(survey_xz, dtype=float).reshape(-1, 2)
+    valid, excluded = _valid(trees)
+    M = _xy([trees[i] for i in valid])
+    cost = np.linalg.norm(S[:, None, :] - M[None, :, :], axis=2) if len(S) and len(M) else np.zeros((len(S), len(M)))
+    r, k = assign_gated(cost, gate_m)
+    matched_survey = {int(i): int(j) for i, j in zip(r, k)}
+    used = set(matched_survey.values())
+    pairs = tuple((i, valid[j], float(cost[i, j])) for i, j in sorted(matched_survey.items()))
+    duplicates, mislocated, false = [], [], []
+    for j, mi in enumerate(valid):
+        if j in used:
+            continue
+        t = trees[mi]
+        d = S - M[j]
+        dist = np.hypot(d[:, 0], d[:, 1])
+        inside = (dist <= gate_m) | (_mahalanobis(d, t.sigma_x_m, t.sigma_z_m) <= REGION_SIGMAS)
+        if not inside.any():
+            false.append(mi)
+            continue
+        near = int(np.flatnonzero(inside)[np.argmin(dist[inside])])
+        (duplicates if near in matched_survey else mislocated).append((mi, near))
+    missed = tuple(i for i in range(len(S)) if i not in matched_survey)
+    return TreeMatching(pairs, missed, tuple(duplicates), tuple(mislocated), tuple(false), excluded,
+                        float(gate_m))
+
+
+# -- alignment ---------------------------------------------------------------------------------
+def se2_fit(src_xz: np.ndarray, dst_xz: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """Weighted least-squares rigid 2D motion ``dst ≈ R src + t`` (Kabsch/Umeyama without scale).
+
+    Parameters
+    ----------
+    src_xz, dst_xz : (N, 2) float, N >= 2
+    weights : (N,) float >= 0, optional
+
+    Returns
+    -------
+    (3, 3) float: ``T2_dst_src``, homogeneous.
+    """
+    a = np.asarray(src_xz, dtype=float).reshape(-1, 2)
+    b = np.asarray(dst_xz, dtype=float).reshape(-1, 2)
+    w = np.ones(len(a)) if weights is None else np.asarray(weights, dtype=float)
+    if len(a) < 2 or len(a) != len(b) or w.sum() <= 0:
+        raise ValidationError(f"need >= 2 weighted point pairs, got {len(a)}", field="se2_fit")
+    w = w / w.sum()
+    ca, cb = w @ a, w @ b
+    H = ((a - ca) * w[:, None]).T @ (b - cb)
+    # 2D: the best rotation angle in closed form (no reflection possible).
+    ang = math.atan2(H[0, 1] - H[1, 0], H[0, 0] + H[1, 1])
+    c, s = math.cos(ang), math.sin(ang)
+    R = np.array([[c, -s], [s, c]])
+    T = np.eye(3)
+    T[:2, :2] = R
+    T[:2, 2] = cb - R @ ca
+    return T
+
+
+def _apply(T: np.ndarray, p: np.ndarray) -> np.ndarray:
+    return p @ T[:2, :2].T + T[:2, 2]
+
+
+#: Longest tree pair a candidate motion is made from (a few plant spacings, a row or two across).
+_PAIR_MAX_M = 15.0
+
+
+def _candidates(S: np.ndarray, M: np.ndarray, gate_m: float, rng, max_hypotheses: int):
+    """Candidate motions from pairs of map trees and survey trees with the same spacing."""
+    def pairs_of(P, limit):
+        i, j = np.triu_indices(len(P), 1)
+        length = np.linalg.norm(P[i] - P[j], axis=1)
+        # Long enough to fix the angle, short enough to lie inside both the map and the survey.
+        near = (length >= 2 * gate_m) & (length <= _PAIR_MAX_M)
+        i, j = i[near], j[near]
+        if len(i) > limit:
+            pick = rng.choice(len(i), size=limit, replace=False)
+            i, j = i[pick], j[pick]
+        return i, j, np.linalg.norm(P[i] - P[j], axis=1)
+
+    mi, mj, ml = pairs_of(M, 400)
+    si, sj, sl = pairs_of(S, 50000)
+    order = np.argsort(sl)
+    sl_sorted = sl[order]
+    tol = gate_m
+    out = []
+    for a, b, length in zip(mi, mj, ml):
+        lo, hi = np.searchsorted(sl_sorted, [length - tol, length + tol])
+        for o in order[lo:hi]:
+            for s0, s1 in ((si[o], sj[o]), (sj[o], si[o])):
+                out.append(se2_fit(S[[s0, s1]], M[[a, b]]))
+        if len(out) >= max_hypotheses:
+            break
+    return out
+
+
+def align_survey(survey: Sequence[SurveyTree], trees: Sequence[MapTree], *,
+                 gate_m: float = DEFAULT_MAP_GATE_M, rng=None, max_hypotheses: int = 20000,
+                 max_iterations: int = 20) -> Alignment:
+    """The rigid 2D motion from the survey's frame into M (see the module docstring).
+
+    Raises
+    ------
+    ValidationError
+        When fewer than 2 ``ok`` map trees or surveyed trees are given, or no motion brings at
+        least 2 trees within the gate.
+    """
+    from scipy.spatial import cKDTree
+
+    _check_gate(gate_m)
+    rng = np.random.default_rng(0) if rng is None else rng
+    S = _xy(survey)
+    valid, _ = _valid(trees)
+    M = _xy([trees[i] for i in valid])
+    if len(S) < 2 or len(M) < 2:
+        raise ValidationError(f"aligning needs >= 2 surveyed and >= 2 ok map trees, got {len(S)} and "
+                              f"{len(M)}", field="--align")
+    kd = cKDTree(M)
+
+    def score(T):
+        d, _ = kd.query(_apply(T, S), distance_upper_bound=gate_m)
+        hit = np.isfinite(d)
+        return int(hit.sum()), float(np.sum(d[hit] ** 2))
+
+    best, best_score = None, (-1, 0.0)
+    for T in _candidates(S, M, gate_m, rng, max_hypotheses):
+        n, sq = score(T)
+        if n > best_score[0] or (n == best_score[0] and sq < best_score[1]):
+            best, best_score = T, (n, sq)
+    if best is None or best_score[0] < 2:
+        raise ValidationError("no rigid motion brings 2 or more surveyed trees within the gate of "
+                              "map trees; are both in metres, with x right and z forward (or "
+                              "easting/northing)?", field="--align")
+    T = best
+    it = 0
+    for it in range(1, max_iterations + 1):
+        r, k = assign_gated(np.linalg.norm(_apply(T, S)[:, None, :] - M[None, :, :], axis=2), gate_m)
+        if len(r) < 2:
+            break
+        w = np.ones(len(r))
+        for _ in range(5):      # Huber IRLS: a tree the map has slightly wrong pulls less
+            T_new = se2_fit(S[r], M[k], w)
+            res = np.linalg.norm(_apply(T_new, S[r]) - M[k], axis=1)
+            delta = max(1.4826 * float(np.median(res)), 1e-3)
+            w = np.where(res <= delta, 1.0, delta / np.maximum(res, 1e-12))
+        moved = np.abs(T_new - T).max()
+        T = T_new
+        if moved < 1e-9:
+            break
+    r, k = assign_gated(np.linalg.norm(_apply(T, S)[:, None, :] - M[None, :, :], axis=2), gate_m)
+    res = np.linalg.norm(_apply(T, S[r]) - M[k], axis=1)
+    return Alignment(T, math.degrees(math.atan2(T[1, 0], T[0, 0])), float(T[0, 2]), float(T[1, 2]),
+                     int(len(r)), float(np.sqrt(np.mean(res ** 2))) if len(res) else _NAN, it)
+
+
+# -- the report --------------------------------------------------------------------------------
+def _rms(a) -> float:
+    a = np.asarray(list(a), dtype=float)
+    a = a[np.isfinite(a)]
+    return float(np.sqrt(np.mean(a * a))) if a.size else _NAN
+
+
+def _mean(a) -> float:
+    a = np.asarray(list(a), dtype=float)
+    a = a[np.isfinite(a)]
+    return float(a.mean()) if a.size else _NAN
+
+
+def _tree_rows(survey, trees, S, m: TreeMatching) -> list[TreeError]:
+    rows = []
+    for i, j, dist in m.pairs:
+        s, t = survey[i], trees[j]
+        dx, dz = t.x_m - S[i, 0], t.z_m - S[i, 1]
+        nerr = (math.sqrt(((dx / t.sigma_x_m) ** 2 + (dz / t.sigma_z_m) ** 2) / 2)
+                if t.sigma_x_m > 0 and t.sigma_z_m > 0 else _NAN)      # NaN σ compares False
+        rows.append(TreeError(
+            survey_id=s.id, tree_id=t.tree_id, row=s.row if s.row is not None else t.row,
+            x_survey_m=float(S[i, 0]), z_survey_m=float(S[i, 1]), x_map_m=t.x_m, z_map_m=t.z_m,
+            dx_m=float(dx), dz_m=float(dz), error_m=dist, sigma_x_m=t.sigma_x_m, sigma_z_m=t.sigma_z_m,
+            err_over_sigma=nerr, observations=t.observations, diameter_survey_m=s.diameter_m,
+            diameter_map_m=t.diameter_m, diameter_error_m=t.diameter_m - s.diameter_m))
+    return rows
+
+
+def _by_row(survey, trees, m: TreeMatching) -> list[dict]:
+    """Tree counts per row: surveyed, in the map (``ok``), matched."""
+    rows: dict[str, dict] = {}
+
+    def entry(name):
+        return rows.setdefault(name or "", {"row": name or "", "surveyed": 0, "map_ok": 0, "matched": 0})
+
+    for s in survey:
+        entry(s.row)["surveyed"] += 1
+    valid, _ = _valid(trees)
+    for i in valid:
+        entry(trees[i].row)["map_ok"] += 1
+    for i, _, _ in m.pairs:
+        entry(survey[i].row)["matched"] += 1
+    return sorted(rows.values(), key=lambda r: r["row"])
+
+
+def _summary(rows: list[TreeError], m: TreeMatching, n_survey: int, n_trees: int) -> dict:
+    n_ok = len(m.pairs) + len(m.duplicates) + len(m.mislocated) + len(m.false)
+    s = {
+        "surveyed": n_survey, "map_trees": n_trees, "map_ok": n_ok,
+        "matched": len(m.pairs), "missed": len(m.missed), "duplicates": len(m.duplicates),
+        "duplicated_trees": len({i for _, i in m.duplicates}), "mislocated": len(m.mislocated),
+        "false": len(m.false), "excluded": dict(m.excluded),
+        "excluded_total": int(sum(m.excluded.values())), "gate_m": m.gate_m,
+        "recall": len(m.pairs) / n_survey if n_survey else _NAN,
+        "precision": len(m.pairs) / n_ok if n_ok else _NAN,
+        "false_rate": len(m.false) / n_ok if n_ok else _NAN,
+        "rms_error_m": _rms(r.error_m for r in rows),
+        "mean_error_m": _mean(r.error_m for r in rows),
+        "max_error_m": max((r.error_m for r in rows), default=_NAN),
+        "rms_dx_m": _rms(r.dx_m for r in rows), "rms_dz_m": _rms(r.dz_m for r in rows),
+        "bias_x_m": _mean(r.dx_m for r in rows), "bias_z_m": _mean(r.dz_m for r in rows),
+        "rms_err_over_sigma": _rms(r.err_over_sigma for r in rows),
+        "rms_diameter_error_m": _rms(r.diameter_error_m for r in rows),
+    }
+    return s
+
+
+def evaluate_map(survey: Sequence[SurveyTree], trees: Sequence[MapTree], *,
+                 gate_m: float = DEFAULT_MAP_GATE_M, align: bool = False, rng=None) -> MapReport:
+    """Match a map to a survey (after aligning the survey into M with ``align``) and tabulate.
+
+    Raises
+    ------
+    ValidationError
+        When the survey is empty, the gate is not positive, or the alignment fails.
+    """
+    if not survey:
+        raise ValidationError("the survey has no trees", field="truth")
+    _check_gate(gate_m)
+    alignment = align_survey(survey, trees, gate_m=gate_m, rng=rng) if align else None
+    S = _xy(survey) if alignment is None else alignment.apply(_xy(survey))
+    m = match_trees(survey, trees, gate_m=gate_m, survey_xz=S)
+    rows = _tree_rows(survey, trees, S, m)
+    summary = _summary(rows, m, len(survey), len(trees))
+    summary["aligned"] = alignment is not None
+
+    def srec(i):
+        s = survey[i]
+        return {"survey_id": s.id, "row": s.row, "x_m": float(S[i, 0]), "z_m": float(S[i, 1]),
+                "x_survey_m": s.x_m, "z_survey_m": s.z_m}
+
+    def trec(j, i=None):
+        t = trees[j]
+        d = {"tree_id": t.tree_id, "row": t.row, "x_m": t.x_m, "z_m": t.z_m, "sigma_x_m": t.sigma_x_m,
+             "sigma_z_m": t.sigma_z_m, "observations": t.observations}
+        if i is not None:
+            d.update(near_survey_id=survey[i].id,
+                     distance_m=float(math.hypot(t.x_m - S[i, 0], t.z_m - S[i, 1])))
+        return d
+
+    return MapReport(tuple(rows), summary, tuple(_by_row(survey, trees, m)),
+                     tuple(srec(i) for i in m.missed),
+                     tuple(trec(j, i) for j, i in m.duplicates),
+                     tuple(trec(j, i) for j, i in m.mislocated),
+                     tuple(trec(j) for j in m.false), m, alignment)
+
