@@ -152,7 +152,9 @@ class Alignment:
     """A rigid 2D motion from the survey's frame into M: ``p_map = R(angle) p_survey + t``.
 
     ``T2_map_survey`` : (3, 3) float, homogeneous; ``inliers`` = matched trees it was fitted to;
-    ``rms_residual_m`` their RMS distance after the fit; ``iterations`` of match + fit."""
+    ``rms_residual_m`` their RMS distance after the fit; ``iterations`` of match + fit.
+    ``ambiguous``: another distinct motion (the runner-up, with ``runner_up_inliers`` and
+    ``runner_up_rms_m``) fits nearly as well, so the alignment cannot be trusted."""
 
     T2_map_survey: np.ndarray
     angle_deg: float
@@ -161,6 +163,9 @@ class Alignment:
     inliers: int
     rms_residual_m: float
     iterations: int
+    ambiguous: bool = False
+    runner_up_inliers: int = 0
+    runner_up_rms_m: float = _NAN
 
     def apply(self, xz: np.ndarray) -> np.ndarray:
         """(N, 2) survey points -> (N, 2) points in M."""
@@ -170,7 +175,8 @@ class Alignment:
     def to_dict(self) -> dict:
         return {"angle_deg": self.angle_deg, "tx_m": self.tx_m, "tz_m": self.tz_m,
                 "inliers": self.inliers, "rms_residual_m": self.rms_residual_m,
-                "iterations": self.iterations,
+                "iterations": self.iterations, "ambiguous": self.ambiguous,
+                "runner_up_inliers": self.runner_up_inliers, "runner_up_rms_m": self.runner_up_rms_m,
                 "T2_map_survey": np.asarray(self.T2_map_survey).tolist()}
 
 
@@ -240,27 +246,43 @@ def match_trees(survey: Sequence[SurveyTree], trees: Sequence[MapTree], *,
     survey_xz : (N, 2) float, optional
         The survey's positions in M when they differ from the trees' own (after an alignment).
     """
+    from scipy.spatial import cKDTree
+
     _check_gate(gate_m)
     S = _xy(survey) if survey_xz is None else np.asarray(survey_xz, dtype=float).reshape(-1, 2)
     valid, excluded = _valid(trees)
     M = _xy([trees[i] for i in valid])
-    cost = np.linalg.norm(S[:, None, :] - M[None, :, :], axis=2) if len(S) and len(M) else np.zeros((len(S), len(M)))
-    r, k = assign_gated(cost, gate_m)
-    matched_survey = {int(i): int(j) for i, j in zip(r, k)}
+    kd_survey = cKDTree(S) if len(S) else None
+    matched_survey: dict[int, int] = {}          # survey index -> index into valid
+    pairs: tuple = ()
+    if len(S) and len(M):
+        # Only trees with a partner within the gate enter the assignment (a whole block surveyed
+        # and a short drive mapped stay cheap).
+        d, _ = cKDTree(M).query(S, distance_upper_bound=gate_m)
+        si = np.flatnonzero(np.isfinite(d))
+        mj = np.flatnonzero(np.isfinite(kd_survey.query(M, distance_upper_bound=gate_m)[0]))
+        if si.size and mj.size:
+            cost = np.linalg.norm(S[si][:, None, :] - M[mj][None, :, :], axis=2)
+            r, k = assign_gated(cost, gate_m)
+            matched_survey = {int(si[i]): int(mj[j]) for i, j in zip(r, k)}
+            pairs = tuple((i, valid[j], float(np.hypot(*(S[i] - M[j]))))
+                          for i, j in sorted(matched_survey.items()))
     used = set(matched_survey.values())
-    pairs = tuple((i, valid[j], float(cost[i, j])) for i, j in sorted(matched_survey.items()))
     duplicates, mislocated, false = [], [], []
     for j, mi in enumerate(valid):
         if j in used:
             continue
         t = trees[mi]
-        d = S - M[j]
+        sig = max(t.sigma_x_m, t.sigma_z_m) if t.sigma_x_m > 0 and t.sigma_z_m > 0 else 0.0
+        cand = np.asarray(kd_survey.query_ball_point(M[j], max(gate_m, REGION_SIGMAS * sig)), dtype=int) \
+            if kd_survey is not None else np.zeros(0, int)
+        d = S[cand] - M[j]
         dist = np.hypot(d[:, 0], d[:, 1])
         inside = (dist <= gate_m) | (_mahalanobis(d, t.sigma_x_m, t.sigma_z_m) <= REGION_SIGMAS)
         if not inside.any():
             false.append(mi)
             continue
-        near = int(np.flatnonzero(inside)[np.argmin(dist[inside])])
+        near = int(cand[np.flatnonzero(inside)[np.argmin(dist[inside])]])
         (duplicates if near in matched_survey else mislocated).append((mi, near))
     missed = tuple(i for i in range(len(S)) if i not in matched_survey)
     return TreeMatching(pairs, missed, tuple(duplicates), tuple(mislocated), tuple(false), excluded,
@@ -335,10 +357,63 @@ def _candidates(S: np.ndarray, M: np.ndarray, gate_m: float, rng, max_hypotheses
     return out
 
 
+def _gated_pairs(T: np.ndarray, S: np.ndarray, M: np.ndarray, kd_map, gate_m: float):
+    """Optimal gated assignment of the survey moved by ``T`` to the map; only trees that have a
+    partner within the gate enter the cost matrix (a survey of a whole block stays cheap)."""
+    P = _apply(T, S)
+    d, _ = kd_map.query(P, distance_upper_bound=gate_m)
+    si = np.flatnonzero(np.isfinite(d))
+    if si.size == 0:
+        return si, si
+    near = sorted({j for lst in kd_map.query_ball_point(P[si], gate_m) for j in lst})
+    mj = np.asarray(near, dtype=int)
+    r, k = assign_gated(np.linalg.norm(P[si][:, None, :] - M[mj][None, :, :], axis=2), gate_m)
+    return si[r], mj[k]
+
+
+def _refine(T: np.ndarray, S, M, kd_map, gate_m: float, max_iterations: int):
+    """Match + robust least squares until the motion stops moving: ``(T, inliers, rms, iterations)``."""
+    it = 0
+    for it in range(1, max_iterations + 1):
+        r, k = _gated_pairs(T, S, M, kd_map, gate_m)
+        if len(r) < 2:
+            break
+        w = np.ones(len(r))
+        for _ in range(5):      # Huber IRLS: a tree the map has slightly wrong pulls less
+            T_new = se2_fit(S[r], M[k], w)
+            res = np.linalg.norm(_apply(T_new, S[r]) - M[k], axis=1)
+            delta = max(1.4826 * float(np.median(res)), 1e-3)
+            w = np.where(res <= delta, 1.0, delta / np.maximum(res, 1e-12))
+        moved = np.abs(T_new - T).max()
+        T = T_new
+        if moved < 1e-9:
+            break
+    r, k = _gated_pairs(T, S, M, kd_map, gate_m)
+    res = np.linalg.norm(_apply(T, S[r]) - M[k], axis=1)
+    return T, int(len(r)), float(np.sqrt(np.mean(res ** 2))) if len(res) else _NAN, it
+
+
+#: Distinct candidate motions refined before choosing (the best raw score can be a neighbour
+#: of the right motion, one plant spacing along the row).
+_REFINED_CANDIDATES = 6
+
+
+def _distinct(Ta: np.ndarray, Tb: np.ndarray, M: np.ndarray, gate_m: float) -> bool:
+    """Two motions differ when they put some map tree's survey partner more than a gate apart."""
+    Pa = (M - Ta[:2, 2]) @ Ta[:2, :2]          # map -> survey under the inverse motions
+    Pb = (M - Tb[:2, 2]) @ Tb[:2, :2]
+    return bool(np.max(np.linalg.norm(Pa - Pb, axis=1)) > gate_m)
+
+
 def align_survey(survey: Sequence[SurveyTree], trees: Sequence[MapTree], *,
-                 gate_m: float = DEFAULT_MAP_GATE_M, rng=None, max_hypotheses: int = 20000,
+                 gate_m: float = DEFAULT_MAP_GATE_M, rng=None, max_hypotheses: int = 5000,
                  max_iterations: int = 20) -> Alignment:
     """The rigid 2D motion from the survey's frame into M (see the module docstring).
+
+    Candidate motions (from tree pairs of equal spacing) are scored by the map trees they bring
+    within the gate of a surveyed tree; the best few distinct ones are refined, and the one with
+    the most trees and then the smallest residual wins. When another distinct motion fits almost
+    as well (a regular grid, a single straight row), :attr:`Alignment.ambiguous` is set.
 
     Raises
     ------
@@ -356,42 +431,38 @@ def align_survey(survey: Sequence[SurveyTree], trees: Sequence[MapTree], *,
     if len(S) < 2 or len(M) < 2:
         raise ValidationError(f"aligning needs >= 2 surveyed and >= 2 ok map trees, got {len(S)} and "
                               f"{len(M)}", field="--align")
-    kd = cKDTree(M)
-
-    def score(T):
-        d, _ = kd.query(_apply(T, S), distance_upper_bound=gate_m)
-        hit = np.isfinite(d)
-        return int(hit.sum()), float(np.sum(d[hit] ** 2))
-
-    best, best_score = None, (-1, 0.0)
+    kd_map, kd_survey = cKDTree(M), cKDTree(S)
+    scored = []
     for T in _candidates(S, M, gate_m, rng, max_hypotheses):
-        n, sq = score(T)
-        if n > best_score[0] or (n == best_score[0] and sq < best_score[1]):
-            best, best_score = T, (n, sq)
-    if best is None or best_score[0] < 2:
+        # Move the (smaller) map into the survey's frame and look its trees up there.
+        d, _ = kd_survey.query((M - T[:2, 2]) @ T[:2, :2], distance_upper_bound=gate_m)
+        hit = np.isfinite(d)
+        scored.append((-int(hit.sum()), float(np.sum(d[hit] ** 2)), len(scored), T))
+    scored.sort(key=lambda x: x[:3])
+    if not scored or -scored[0][0] < 2:
         raise ValidationError("no rigid motion brings 2 or more surveyed trees within the gate of "
                               "map trees; are both in metres, with x right and z forward (or "
                               "easting/northing)?", field="--align")
-    T = best
-    it = 0
-    for it in range(1, max_iterations + 1):
-        r, k = assign_gated(np.linalg.norm(_apply(T, S)[:, None, :] - M[None, :, :], axis=2), gate_m)
-        if len(r) < 2:
+    picked: list[np.ndarray] = []
+    for n, _, _, T in scored:
+        if -n < 2 or len(picked) == _REFINED_CANDIDATES:
             break
-        w = np.ones(len(r))
-        for _ in range(5):      # Huber IRLS: a tree the map has slightly wrong pulls less
-            T_new = se2_fit(S[r], M[k], w)
-            res = np.linalg.norm(_apply(T_new, S[r]) - M[k], axis=1)
-            delta = max(1.4826 * float(np.median(res)), 1e-3)
-            w = np.where(res <= delta, 1.0, delta / np.maximum(res, 1e-12))
-        moved = np.abs(T_new - T).max()
-        T = T_new
-        if moved < 1e-9:
-            break
-    r, k = assign_gated(np.linalg.norm(_apply(T, S)[:, None, :] - M[None, :, :], axis=2), gate_m)
-    res = np.linalg.norm(_apply(T, S[r]) - M[k], axis=1)
+        if all(_distinct(T, P, M, gate_m) for P in picked):
+            picked.append(T)
+    refined = []
+    for T in picked:
+        T2, n, rms, it = _refine(T, S, M, kd_map, gate_m, max_iterations)
+        if all(_distinct(T2, R[0], M, gate_m) for R in refined):
+            refined.append((T2, n, rms, it))
+    refined.sort(key=lambda x: (-x[1], x[2]))
+    T, n, rms, it = refined[0]
+    runner = refined[1] if len(refined) > 1 else None
+    # "Almost as well": nearly as many trees, and a residual not clearly worse than the best's.
+    ambiguous = runner is not None and runner[1] >= 0.9 * n and runner[2] <= 2.0 * rms + 0.005
     return Alignment(T, math.degrees(math.atan2(T[1, 0], T[0, 0])), float(T[0, 2]), float(T[1, 2]),
-                     int(len(r)), float(np.sqrt(np.mean(res ** 2))) if len(res) else _NAN, it)
+                     n, rms, it, ambiguous=bool(ambiguous),
+                     runner_up_inliers=runner[1] if runner else 0,
+                     runner_up_rms_m=runner[2] if runner else _NAN)
 
 
 # -- the report --------------------------------------------------------------------------------
@@ -463,23 +534,41 @@ def _summary(rows: list[TreeError], m: TreeMatching, n_survey: int, n_trees: int
 
 
 def evaluate_map(survey: Sequence[SurveyTree], trees: Sequence[MapTree], *,
-                 gate_m: float = DEFAULT_MAP_GATE_M, align: bool = False, rng=None) -> MapReport:
+                 gate_m: float = DEFAULT_MAP_GATE_M, align: bool = False,
+                 survey_margin_m: float | None = None, rng=None) -> MapReport:
     """Match a map to a survey (after aligning the survey into M with ``align``) and tabulate.
+
+    ``survey_margin_m``: leave out (count as ``outside``) the surveyed trees farther than this
+    from every map tree, for a survey of a whole block and a drive through part of it.
 
     Raises
     ------
     ValidationError
-        When the survey is empty, the gate is not positive, or the alignment fails.
+        When the survey is empty, the gate or margin is not positive, or the alignment fails.
     """
     if not survey:
         raise ValidationError("the survey has no trees", field="truth")
     _check_gate(gate_m)
+    if survey_margin_m is not None and not (math.isfinite(survey_margin_m) and survey_margin_m > 0):
+        raise ValidationError(f"must be a positive distance, got {survey_margin_m!r}", field="survey_margin_m")
     alignment = align_survey(survey, trees, gate_m=gate_m, rng=rng) if align else None
     S = _xy(survey) if alignment is None else alignment.apply(_xy(survey))
+    outside = 0
+    if survey_margin_m is not None:
+        from scipy.spatial import cKDTree
+
+        placed = _xy([t for t in trees if math.isfinite(t.x_m) and math.isfinite(t.z_m)])
+        d = (cKDTree(placed).query(S)[0] if len(placed) else np.full(len(S), np.inf))
+        keep = np.flatnonzero(d <= survey_margin_m)
+        outside = len(S) - len(keep)
+        survey, S = [survey[i] for i in keep], S[keep]
     m = match_trees(survey, trees, gate_m=gate_m, survey_xz=S)
     rows = _tree_rows(survey, trees, S, m)
     summary = _summary(rows, m, len(survey), len(trees))
     summary["aligned"] = alignment is not None
+    summary["alignment_ambiguous"] = bool(alignment is not None and alignment.ambiguous)
+    summary["outside"] = outside
+    summary["survey_margin_m"] = survey_margin_m
 
     def srec(i):
         s = survey[i]

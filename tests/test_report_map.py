@@ -254,7 +254,7 @@ def test_cli_map_errors_exit_2(tmp_path, cli, files):
     for argv, msg in [
         (("--map", trees, "--truth", truth, "--plots", tmp_path / "p"), "--plots: is for trunk reports"),
         (("--map", trees, "--truth", truth, "--match", "id"), "--match: is for trunk reports"),
-        (("--measured", trees, "--truth", truth, "--align"), "--align: aligning is for a tree map"),
+        (("--measured", trees, "--truth", truth, "--align"), "--align: is for a tree map (give --map)"),
         (("--map", tmp_path / "none.csv", "--truth", truth), "none.csv: tree map not found"),
         (("--map", trees, "--truth", truth, "--gate-m", "-1"), "gate_m: must be a positive distance"),
     ]:
@@ -262,3 +262,36 @@ def test_cli_map_errors_exit_2(tmp_path, cli, files):
         assert code == 2 and msg in err and len(err.strip().splitlines()) == 1, (argv, err)
     code, _, err = cli("report", "--map", trees, "--measured", trees, "--truth", truth)
     assert code == 2 and "not allowed with" in err
+
+
+def test_align_on_a_perfect_grid_is_flagged_ambiguous(tmp_path, cli):
+    # One straight row of equally spaced trees maps onto itself shifted by a spacing or turned
+    # by 180 deg: no shape can tell; the report must say so rather than pick one silently.
+    survey = [SurveyTree(-1.8, 2.0 + 1.6 * k, id=f"s{k}") for k in range(30)]
+    trees = [MapTree(s.x_m, s.z_m, f"m{k}", "left", 0.01, 0.01) for k, s in enumerate(survey[5:20])]
+    far = _to_frame(survey, _motion(20.0, 100.0, 50.0))
+    rep = evaluate_map(far, trees, align=True)
+    assert rep.alignment.ambiguous and rep.summary["alignment_ambiguous"]
+    code, out, err = cli("report", "--map", _write_trees(tmp_path / "t.csv", trees), "--truth",
+                         _write_survey(tmp_path / "s.csv", far), "--align")
+    assert code == 0 and "alignment is ambiguous" in err and "WARNING: the alignment is ambiguous" in out
+    # A survey with planting jitter (5 cm) is not ambiguous.
+    rng = np.random.default_rng(2)
+    survey = [SurveyTree(-1.8 + rng.normal(0, 0.05), 2.0 + 1.6 * k + rng.normal(0, 0.05)) for k in range(30)]
+    trees = [MapTree(s.x_m, s.z_m, f"m{k}", "left", 0.01, 0.01) for k, s in enumerate(survey[5:20])]
+    rep = evaluate_map(_to_frame(survey, _motion(20.0, 100.0, 50.0)), trees, align=True)
+    assert not rep.alignment.ambiguous and rep.summary["matched"] == 15 and rep.summary["rms_error_m"] < 1e-6
+
+
+def test_survey_margin_leaves_out_trees_far_from_the_map():
+    survey = _survey()
+    trees = [MapTree(s.x_m, s.z_m, str(i), s.row, SIGMA_X, SIGMA_Z) for i, s in enumerate(survey) if s.z_m < 10]
+    n_near = len(trees)
+    s_all = evaluate_map(survey, trees).summary
+    s_cut = evaluate_map(survey, trees, survey_margin_m=2.0).summary
+    assert s_all["missed"] == 24 - n_near and s_all["outside"] == 0
+    # Trees up to 2 m beyond the last mapped one stay in (a row spacing of 1.6 m: one per row).
+    assert s_cut["matched"] == n_near and s_cut["outside"] + s_cut["missed"] == 24 - n_near
+    assert s_cut["missed"] == 2 and s_cut["recall"] == pytest.approx(n_near / (n_near + 2))
+    with pytest.raises(ValidationError, match="positive"):
+        evaluate_map(survey, trees, survey_margin_m=0)

@@ -49,6 +49,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "tree positions")
     p.add_argument("--align", action="store_true",
                    help="with --map: fit the rigid 2D motion from the survey's frame into the map's first")
+    p.add_argument("--survey-margin-m", type=float, metavar="M",
+                   help="with --map: leave out surveyed trees farther than M from every map tree "
+                        "(a survey of the whole block, a drive through part of it)")
     p.add_argument("--match", choices=("position", "id"), default="position",
                    help="match by position in the ground frame (default) or by an id column on both sides")
     p.add_argument("--gate-m", type=float, default=None, metavar="M",
@@ -82,8 +85,9 @@ def run(args) -> int:
 
     if args.map:
         return _run_map(args)
-    if args.align:
-        raise ValidationError("aligning is for a tree map (give --map)", field="--align")
+    if args.align or args.survey_margin_m is not None:
+        raise ValidationError("is for a tree map (give --map)",
+                              field="--align" if args.align else "--survey-margin-m")
     if args.gate_m is None:
         args.gate_m = 0.5
     from ..evaluation import evaluate, focal_baseline_from_rig
@@ -159,7 +163,13 @@ def _run_map(args) -> int:
     survey = read_survey_csv(args.truth)
     trees = read_trees_csv(args.map)
     report = evaluate_map(survey, trees, gate_m=DEFAULT_MAP_GATE_M if args.gate_m is None else args.gate_m,
-                          align=args.align)
+                          align=args.align, survey_margin_m=args.survey_margin_m)
+    a = report.alignment
+    if a is not None and a.ambiguous:
+        print(f"stereoloc: warning: {args.truth}: the alignment is ambiguous (another motion fits "
+              f"{a.runner_up_inliers} trees with RMS {a.runner_up_rms_m:.3f} m, the chosen one {a.inliers} "
+              f"with {a.rms_residual_m:.3f} m): a regular grid or one straight row cannot be aligned "
+              "by shape; survey a few trees in the map frame or add an id", file=sys.stderr)
     fmt = args.format or (format_from_suffix(args.output) if args.output else None) or "markdown"
     s = report.summary
     if args.output:

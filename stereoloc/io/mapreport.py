@@ -119,12 +119,19 @@ def _intro(report) -> str:
             f"trees by position (optimal assignment, gate {s['gate_m']:g} m); {s['missed']} missed, "
             f"{s['duplicates']} duplicates, {s['mislocated']} mislocated, {s['false']} false trees "
             f"(no surveyed tree within max(gate, 3 σ))")
+    if s.get("outside"):
+        text += (f"; {s['outside']} surveyed trees farther than {s['survey_margin_m']:g} m from every "
+                 "map tree left out")
     if s["excluded"]:
-        text += "; left out by status: " + ", ".join(f"{k} {v}" for k, v in s["excluded"].items())
+        text += "; left out by map status: " + ", ".join(f"{k} {v}" for k, v in s["excluded"].items())
     if report.alignment is not None:
         a = report.alignment
         text += (f". The survey was aligned into the map frame by a rigid motion: {a.angle_deg:.3f} deg, "
-                 f"({a.tx_m:.3f}, {a.tz_m:.3f}) m")
+                 f"({a.tx_m:.3f}, {a.tz_m:.3f}) m, fitted to {a.inliers} trees")
+        if a.ambiguous:
+            text += (f". WARNING: the alignment is ambiguous: another motion fits {a.runner_up_inliers} "
+                     f"trees with RMS residual {a.runner_up_rms_m:.3f} m (best {a.rms_residual_m:.3f} m); "
+                     "the errors below may be against the wrong trees")
     return text + ". dx, dz = map - survey in the map frame."
 
 
