@@ -62,6 +62,8 @@ DEFAULT_MAP_GATE_M = 0.25
 #: A map tree "has a true tree nearby" within max(gate, REGION_SIGMAS σ).
 REGION_SIGMAS = 3.0
 OK = "ok"
+#: The row of a tree that has none, in the counts per row.
+NO_ROW = "(no row)"
 _NAN = float("nan")
 
 
@@ -499,7 +501,8 @@ def _by_row(survey, trees, m: TreeMatching) -> list[dict]:
     rows: dict[str, dict] = {}
 
     def entry(name):
-        return rows.setdefault(name or "", {"row": name or "", "surveyed": 0, "map_ok": 0, "matched": 0})
+        name = name or NO_ROW
+        return rows.setdefault(name, {"row": name, "surveyed": 0, "map_ok": 0, "matched": 0})
 
     for s in survey:
         entry(s.row)["surveyed"] += 1
