@@ -68,3 +68,29 @@ def typestore(ros1: bool = False):
     from rosbags.typesys import Stores, get_typestore
 
     return get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+
+
+def bag_from_pairs(pairs, path: Path, *, compressed: bool = False, period_ns: int = 100_000_000,
+                   t0_ns: int = 1_700_000_000 * 1_000_000_000, ros1: bool = False,
+                   left_topic: str = "/stereo/left/image_raw",
+                   right_topic: str = "/stereo/right/image_raw") -> Path:
+    """Record ``(left_path, right_path)`` image pairs (e.g. ``find_pairs(folder)``) as a bag:
+    raw ``bgr8`` / ``mono8`` messages, or PNG-compressed ones with ``compressed``. For tests that
+    check a bag gives the same result as the folder it was made from."""
+    import cv2
+
+    ts = typestore(ros1)
+
+    def msg(p, t):
+        if compressed:
+            return compressed_msg(ts, Path(p).read_bytes(), "png", t, ros1=ros1)
+        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+        return image_msg(ts, img, "mono8" if img.ndim == 2 else "bgr8", t, ros1=ros1)
+
+    def messages():
+        for k, (lp, rp) in enumerate(pairs):
+            t = t0_ns + k * period_ns
+            yield left_topic, t, msg(lp, t)
+            yield right_topic, t, msg(rp, t)
+
+    return write_bag(path, messages(), ros1=ros1)

@@ -187,3 +187,42 @@ def test_same_topic_and_bad_skew_rejected(tmp_path):
         scan_bag(tmp_path, "/l", "/l")
     with pytest.raises(ValidationError, match="max-skew-ms"):
         scan_bag(tmp_path, "/l", "/r", max_skew_ms=-1)
+
+
+def test_zero_header_stamp_falls_back_to_bag_time(tmp_path):
+    ts = typestore()
+    img = frame(0, (6, 8))
+    msgs = [("/l", T0 + 5 * MS, image_msg(ts, img, "mono8", 0)), ("/r", T0 + 7 * MS, image_msg(ts, img, "mono8", 0))]
+    pairing = scan_bag(write_bag(tmp_path / "b", msgs), "/l", "/r")
+    assert pairing.zero_stamps == 2 and pairing.n_pairs == 1
+    assert pairing.left_stamps_ns == (T0 + 5 * MS,) and pairing.right_stamps_ns == (T0 + 7 * MS,)
+
+
+def test_big_endian_16_bit_and_ros2_db3_path(tmp_path):
+    ts = typestore()
+    img = frame(3, (5, 7), 0, np.uint16)
+    be = img.astype(">u2")
+    msg = ts.types["sensor_msgs/msg/Image"](header=image_msg(ts, img, "mono16", T0).header, height=5, width=7,
+                                            encoding="16UC1", is_bigendian=1, step=14,
+                                            data=np.frombuffer(be.tobytes(), np.uint8).copy())
+    bag = write_bag(tmp_path / "b", [("/l", T0, msg), ("/r", T0, msg)])
+    db3 = next(bag.glob("*.db3"))
+    (p,) = iter_bag_pairs(db3, "/l", "/r")
+    assert p.left.dtype == np.uint16 and np.array_equal(p.left, img)
+
+
+def test_bad_messages_are_file_errors(tmp_path):
+    from stereoloc.io.bags import image_from_msg
+
+    ts = typestore()
+    short = image_msg(ts, frame(0, (6, 8)), "mono8", T0)
+    short = type(short)(header=short.header, height=7, width=8, encoding="mono8", is_bigendian=0, step=8,
+                        data=short.data)
+    with pytest.raises(FileFormatError, match=r"topic /l: 7x8 mono8 image does not fit its 48 bytes"):
+        image_from_msg(short, "sensor_msgs/msg/Image", source="b", topic="/l")
+    depth = compressed_msg(ts, b"\x00" * 20, "16UC1; compressedDepth png", T0)
+    with pytest.raises(FileFormatError, match="compressedDepth images are not supported"):
+        image_from_msg(depth, "sensor_msgs/msg/CompressedImage", source="b", topic="/d")
+    junk = compressed_msg(ts, b"definitely not a jpeg", "jpeg", T0)
+    with pytest.raises(FileFormatError, match=r"b: topic /c: cannot decode a compressed image \(format 'jpeg'\)"):
+        image_from_msg(junk, "sensor_msgs/msg/CompressedImage", source="b", topic="/c")

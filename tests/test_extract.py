@@ -115,3 +115,30 @@ def test_extract_errors_are_one_line_exit_2(tmp_path, cli):
     code, _, se = cli("extract", "--bag", junk, "--left-topic", "/a", "--right-topic", "/b", "-o", tmp_path / "o")
     assert code == 2 and "not a readable ROS 1 or ROS 2 bag" in se and len(se.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("compressed", [False, True], ids=["raw", "png"])
+def test_folder_to_bag_to_folder_is_identical(tmp_path, cli, compressed):
+    # What makes 'map --bag' equal to 'map --pairs': the pairs a bag gives back are the images
+    # it was recorded from, in the same order.
+    import cv2
+
+    from bagsynth import bag_from_pairs
+
+    src = tmp_path / "src"
+    src.mkdir()
+    for k in range(5):
+        for side in (0, 1):
+            img = frame(k, (30, 40, 3) if k % 2 else (30, 40), side)
+            cv2.imwrite(str(src / f"view{k + 1}_{'left' if side == 0 else 'right'}.png"), img)
+    pairs = find_pairs(src)
+    bag = bag_from_pairs(pairs.pairs, tmp_path / "rec", compressed=compressed)
+    out = tmp_path / "out"
+    code, so, se = cli("extract", "--bag", bag, "--left-topic", "/stereo/left/image_raw", "--right-topic",
+                       "/stereo/right/image_raw", "-o", out)
+    assert code == 0, se
+    back = find_pairs(out)
+    assert len(back) == len(pairs) == 5
+    for (a_l, a_r), (b_l, b_r) in zip(pairs.pairs, back.pairs):
+        for a, b in ((a_l, b_l), (a_r, b_r)):
+            assert np.array_equal(_read(a), _read(b))
