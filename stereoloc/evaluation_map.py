@@ -328,35 +328,81 @@ def _apply(T: np.ndarray, p: np.ndarray) -> np.ndarray:
 
 #: Longest tree pair a candidate motion is made from (a few plant spacings, a row or two across).
 _PAIR_MAX_M = 15.0
+#: Map tree pairs tried, and candidate motions scored at most (each map pair gives one motion
+#: per survey pair of the same spacing, in both orientations).
+_MAP_PAIRS = 200
+_MAX_HYPOTHESES = 20_000
+#: Candidates are first scored on this many map trees, and the best _FULL_SCORE on all of them.
+_PROBE_TREES = 24
+_FULL_SCORE = 500
+
+
+def _close_pairs(P: np.ndarray, gate_m: float):
+    """Index pairs (i < j) of points between 2 gates and ``_PAIR_MAX_M`` apart, and their lengths:
+    long enough to fix the angle, short enough to lie inside both the map and the survey."""
+    from scipy.spatial import cKDTree
+
+    ij = cKDTree(P).query_pairs(_PAIR_MAX_M, output_type="ndarray").reshape(-1, 2)
+    length = np.linalg.norm(P[ij[:, 0]] - P[ij[:, 1]], axis=1)
+    keep = length >= 2 * gate_m
+    return ij[keep], length[keep]
+
+
+def _motions_from_pairs(src0, src1, dst0, dst1) -> np.ndarray:
+    """(H, 3, 3) rigid motions taking each src segment onto its dst segment (the 2-point least
+    squares: the directions aligned, the midpoints on each other)."""
+    ds, dd = src1 - src0, dst1 - dst0
+    ang = np.arctan2(dd[:, 1], dd[:, 0]) - np.arctan2(ds[:, 1], ds[:, 0])
+    c, s = np.cos(ang), np.sin(ang)
+    ms, md = 0.5 * (src0 + src1), 0.5 * (dst0 + dst1)
+    T = np.zeros((len(ang), 3, 3))
+    T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1], T[:, 2, 2] = c, -s, s, c, 1.0
+    T[:, 0, 2] = md[:, 0] - (c * ms[:, 0] - s * ms[:, 1])
+    T[:, 1, 2] = md[:, 1] - (s * ms[:, 0] + c * ms[:, 1])
+    return T
 
 
 def _candidates(S: np.ndarray, M: np.ndarray, gate_m: float, rng, max_hypotheses: int):
-    """Candidate motions from pairs of map trees and survey trees with the same spacing."""
-    def pairs_of(P, limit):
-        i, j = np.triu_indices(len(P), 1)
-        length = np.linalg.norm(P[i] - P[j], axis=1)
-        # Long enough to fix the angle, short enough to lie inside both the map and the survey.
-        near = (length >= 2 * gate_m) & (length <= _PAIR_MAX_M)
-        i, j = i[near], j[near]
-        if len(i) > limit:
-            pick = rng.choice(len(i), size=limit, replace=False)
-            i, j = i[pick], j[pick]
-        return i, j, np.linalg.norm(P[i] - P[j], axis=1)
-
-    mi, mj, ml = pairs_of(M, 400)
-    si, sj, sl = pairs_of(S, 50000)
-    order = np.argsort(sl)
-    sl_sorted = sl[order]
-    tol = gate_m
-    out = []
-    for a, b, length in zip(mi, mj, ml):
-        lo, hi = np.searchsorted(sl_sorted, [length - tol, length + tol])
-        for o in order[lo:hi]:
-            for s0, s1 in ((si[o], sj[o]), (sj[o], si[o])):
-                out.append(se2_fit(S[[s0, s1]], M[[a, b]]))
-        if len(out) >= max_hypotheses:
+    """Candidate motions survey -> map, from map tree pairs and survey tree pairs of the same
+    spacing (within a gate); yields (H, 3, 3) batches."""
+    m_ij, _ = _close_pairs(M, gate_m)
+    s_ij, s_len = _close_pairs(S, gate_m)
+    if not len(m_ij) or not len(s_ij):
+        return
+    m_ij = m_ij[rng.permutation(len(m_ij))[:_MAP_PAIRS]]
+    order = np.argsort(s_len)
+    s_sorted = s_len[order]
+    total = 0
+    for a, b in m_ij:
+        length = float(np.linalg.norm(M[a] - M[b]))
+        lo, hi = np.searchsorted(s_sorted, [length - gate_m, length + gate_m])
+        if hi <= lo:
+            continue
+        cand = s_ij[order[lo:hi]]
+        s0 = np.concatenate([cand[:, 0], cand[:, 1]])     # both orientations of each survey pair
+        s1 = np.concatenate([cand[:, 1], cand[:, 0]])
+        n = len(s0)
+        yield _motions_from_pairs(S[s0], S[s1], np.broadcast_to(M[a], (n, 2)), np.broadcast_to(M[b], (n, 2)))
+        total += n
+        if total >= max_hypotheses:
             break
-    return out
+
+
+def _score(Ts: np.ndarray, M: np.ndarray, kd_survey, gate_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per motion: map trees with a surveyed tree within the gate, and their summed squared gaps
+    (the map moved into the survey's frame: the map is usually the smaller set)."""
+    counts, sums = [], []
+    step = max(1, 2_000_000 // max(len(M), 1))
+    for k in range(0, len(Ts), step):
+        T = Ts[k:k + step]
+        R, t = T[:, :2, :2], T[:, :2, 2]
+        P = np.einsum("hji,hnj->hni", R, M[None, :, :] - t[:, None, :])      # R^T (m - t)
+        d, _ = kd_survey.query(P.reshape(-1, 2), distance_upper_bound=gate_m)
+        d = d.reshape(len(T), len(M))
+        hit = np.isfinite(d)
+        counts.append(hit.sum(axis=1))
+        sums.append(np.where(hit, d * d, 0.0).sum(axis=1))
+    return np.concatenate(counts), np.concatenate(sums)
 
 
 def _gated_pairs(T: np.ndarray, S: np.ndarray, M: np.ndarray, kd_map, gate_m: float):
@@ -408,7 +454,7 @@ def _distinct(Ta: np.ndarray, Tb: np.ndarray, M: np.ndarray, gate_m: float) -> b
 
 
 def align_survey(survey: Sequence[SurveyTree], trees: Sequence[MapTree], *,
-                 gate_m: float = DEFAULT_MAP_GATE_M, rng=None, max_hypotheses: int = 5000,
+                 gate_m: float = DEFAULT_MAP_GATE_M, rng=None, max_hypotheses: int = _MAX_HYPOTHESES,
                  max_iterations: int = 20) -> Alignment:
     """The rigid 2D motion from the survey's frame into M (see the module docstring).
 
@@ -434,13 +480,16 @@ def align_survey(survey: Sequence[SurveyTree], trees: Sequence[MapTree], *,
         raise ValidationError(f"aligning needs >= 2 surveyed and >= 2 ok map trees, got {len(S)} and "
                               f"{len(M)}", field="--align")
     kd_map, kd_survey = cKDTree(M), cKDTree(S)
-    scored = []
-    for T in _candidates(S, M, gate_m, rng, max_hypotheses):
-        # Move the (smaller) map into the survey's frame and look its trees up there.
-        d, _ = kd_survey.query((M - T[:2, 2]) @ T[:2, :2], distance_upper_bound=gate_m)
-        hit = np.isfinite(d)
-        scored.append((-int(hit.sum()), float(np.sum(d[hit] ** 2)), len(scored), T))
-    scored.sort(key=lambda x: x[:3])
+    batches = list(_candidates(S, M, gate_m, rng, max_hypotheses))
+    Ts = np.concatenate(batches) if batches else np.zeros((0, 3, 3))
+    if len(Ts) > _FULL_SCORE and len(M) > _PROBE_TREES:
+        # Coarse to fine: every candidate on a sample of the map's trees, the best on all.
+        probe = M[rng.choice(len(M), size=_PROBE_TREES, replace=False)]
+        c, q = _score(Ts, probe, kd_survey, gate_m)
+        Ts = Ts[np.lexsort((np.arange(len(Ts)), q, -c))[:_FULL_SCORE]]
+    counts, sums = _score(Ts, M, kd_survey, gate_m) if len(Ts) else (np.zeros(0, int), np.zeros(0))
+    rank = np.lexsort((np.arange(len(Ts)), sums, -counts))
+    scored = [(-int(counts[h]), float(sums[h]), int(h), Ts[h]) for h in rank[:2000]]
     if not scored or -scored[0][0] < 2:
         raise ValidationError("no rigid motion brings 2 or more surveyed trees within the gate of "
                               "map trees; are both in metres, with x right and z forward (or "

@@ -41,8 +41,6 @@ def _header(ts, stamp_ns: int, ros1: bool):
 
 def write_bag(path: Path, messages, *, ros1: bool = False) -> Path:
     """``messages``: iterable of ``(topic, log_ns, msg)``; each topic's type from its first message."""
-    from rosbags.typesys import Stores, get_typestore
-
     ts = typestore(ros1)
     if ros1:
         from rosbags.rosbag1 import Writer
@@ -60,7 +58,6 @@ def write_bag(path: Path, messages, *, ros1: bool = False) -> Path:
             if topic not in conns:
                 conns[topic] = writer.add_connection(topic, msg.__msgtype__, typestore=ts)
             writer.write(conns[topic], int(log_ns), ser(msg, msg.__msgtype__))
-    del Stores, get_typestore
     return path
 
 

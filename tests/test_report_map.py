@@ -295,3 +295,27 @@ def test_survey_margin_leaves_out_trees_far_from_the_map():
     assert s_cut["missed"] == 2 and s_cut["recall"] == pytest.approx(n_near / (n_near + 2))
     with pytest.raises(ValidationError, match="positive"):
         evaluate_map(survey, trees, survey_margin_m=0)
+
+
+def test_align_a_drive_into_a_surveyed_block():
+    # The survey is the whole block (10 rows x 60 trees, 5 cm planting jitter), the map two rows
+    # of one drive with 1.5 cm errors; the alignment finds the drive in the block and the margin
+    # leaves the rest of the block out of the recall.
+    rng = np.random.default_rng(7)
+    block = [SurveyTree(x0 + rng.normal(0, 0.05), 1.6 * k + rng.normal(0, 0.05), id=f"{r}-{k}")
+             for r, x0 in enumerate(np.arange(10) * 3.6) for k in range(60)]
+    inside = [i for i, s in enumerate(block) if 14 < s.x_m < 22 and 30 < s.z_m < 62]
+    err = rng.normal(0, 0.015, (len(inside), 2))
+    trees = [MapTree(block[i].x_m + e[0], block[i].z_m + e[1], str(i), sigma_x_m=0.015, sigma_z_m=0.015)
+             for i, e in zip(inside, err)]
+    T_survey_map = _motion(-63.0, 400_000.0, 5_000_000.0)
+    rep = evaluate_map(_to_frame(block, T_survey_map), trees, align=True, survey_margin_m=1.0)
+    s = rep.summary
+    assert (s["matched"], s["missed"], s["false"], s["duplicates"]) == (len(inside), 0, 0, 0)
+    assert s["outside"] == len(block) - len(inside) and not rep.alignment.ambiguous
+    assert {r.survey_id for r in rep.rows} == {block[i].id for i in inside}
+    assert rep.alignment.angle_deg == pytest.approx(63.0, abs=0.1)
+    # The fit absorbs 3 of the 2N degrees of freedom of the random errors (N ~ 40 trees): the RMS
+    # error is a little below theirs (about 2.1 cm), never far from it.
+    rms_planted = math.sqrt(np.mean(np.sum(err ** 2, axis=1)))
+    assert 0.8 * rms_planted <= s["rms_error_m"] <= 1.05 * rms_planted
