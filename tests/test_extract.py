@@ -142,3 +142,28 @@ def test_folder_to_bag_to_folder_is_identical(tmp_path, cli, compressed):
     for (a_l, a_r), (b_l, b_r) in zip(pairs.pairs, back.pairs):
         for a, b in ((a_l, b_l), (a_r, b_r)):
             assert np.array_equal(_read(a), _read(b))
+
+
+def test_bgr8_pairs_equal_read_image_of_the_extracted_pngs(tmp_path, cli):
+    # iter_bag_pairs(..., bgr8=True) feeds a stage the pixels read_image reads from the folder.
+    from stereoloc.io.bags import iter_bag_pairs, to_bgr8
+    from stereoloc.io.images import read_image
+
+    ts = typestore()
+    imgs = {"mono8": frame(0, (10, 12)), "mono16": frame(1, (10, 12), 0, np.uint16),
+            "bgra8": frame(2, (10, 12, 4)), "rgb8": frame(3, (10, 12, 3)), "bgr16": frame(4, (10, 12, 3), 0, np.uint16)}
+    msgs = []
+    for k, (enc, img) in enumerate(imgs.items()):
+        t = T0 + k * 100 * MS
+        msgs += [("/l", t, image_msg(ts, img, enc, t)), ("/r", t, image_msg(ts, img, enc, t))]
+    bag = write_bag(tmp_path / "b", msgs)
+    assert cli("extract", "--bag", bag, "--left-topic", "/l", "--right-topic", "/r", "-o", tmp_path / "o")[0] == 0
+    for p in iter_bag_pairs(bag, "/l", "/r", bgr8=True):
+        png = tmp_path / "o" / f"{p.name}_left.png"
+        assert p.left.shape[2] == 3 and p.left.dtype == np.uint8
+        assert np.array_equal(p.left, read_image(png)), png
+        assert np.array_equal(to_bgr8(_read(png)), read_image(png))
+    from stereoloc.errors import ValidationError
+
+    with pytest.raises(ValidationError, match="uint8 or uint16"):
+        to_bgr8(np.zeros((2, 2), np.float32))

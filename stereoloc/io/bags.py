@@ -40,6 +40,7 @@ __all__ = [
     "scan_bag",
     "iter_bag_pairs",
     "image_from_msg",
+    "to_bgr8",
 ]
 
 #: Largest difference of the left and right header stamps of one pair. Hardware-triggered
@@ -295,7 +296,7 @@ def scan_bag(path: str | os.PathLike, left_topic: str, right_topic: str, *,
 
 def iter_bag_pairs(path: str | os.PathLike, left_topic: str, right_topic: str, *,
                    max_skew_ms: float = DEFAULT_MAX_SKEW_MS,
-                   pairing: BagPairing | None = None) -> Iterator[BagPair]:
+                   pairing: BagPairing | None = None, bgr8: bool = False) -> Iterator[BagPair]:
     """Yield the stereo pairs of a bag in time order (see the module's docstring).
 
     Parameters
@@ -308,6 +309,10 @@ def iter_bag_pairs(path: str | os.PathLike, left_topic: str, right_topic: str, *
     pairing : BagPairing, optional
         The result of :func:`scan_bag` for the same arguments (saves the first pass; its
         counts are what a summary reports).
+    bgr8 : bool
+        Give every image as (H, W, 3) uint8 BGR (:func:`to_bgr8`): exactly what
+        :func:`stereoloc.io.images.read_image` reads from the PNGs ``stereoloc extract`` writes,
+        so a bag and its extracted folder feed a stage the same pixels.
 
     Raises
     ------
@@ -331,8 +336,8 @@ def iter_bag_pairs(path: str | os.PathLike, left_topic: str, right_topic: str, *
             if k is None:
                 continue            # a frame without a partner: never decoded
             msg = _deserialize(reader, p, conn, raw)
-            pending.setdefault(k, [None, None])[s] = image_from_msg(msg, conn.msgtype, source=p,
-                                                                     topic=conn.topic)
+            img = image_from_msg(msg, conn.msgtype, source=p, topic=conn.topic)
+            pending.setdefault(k, [None, None])[s] = to_bgr8(img) if bgr8 else img
             # Header order and bag order differ a little: hold pairs until all before are out.
             while nxt in pending and pending[nxt][0] is not None and pending[nxt][1] is not None:
                 left, right = pending.pop(nxt)
@@ -396,3 +401,28 @@ def image_from_msg(msg, msgtype: str, *, source=None, topic: str | None = None) 
     if conv is not None:
         img = cv2.cvtColor(img, getattr(cv2, conv))
     return np.ascontiguousarray(img)
+
+
+def to_bgr8(image: np.ndarray) -> np.ndarray:
+    """An image as (H, W, 3) uint8 BGR, converted as OpenCV's ``IMREAD_COLOR`` converts a PNG:
+    grey replicated, alpha dropped, 16 bits shifted down by 8 (``read_image`` of an extracted PNG
+    gives exactly this).
+
+    Parameters
+    ----------
+    image : (H, W), (H, W, 3) or (H, W, 4) array, uint8 or uint16
+    """
+    import cv2
+
+    a = np.asarray(image)
+    if a.dtype == np.uint16:
+        a = (a >> 8).astype(np.uint8)
+    elif a.dtype != np.uint8:
+        raise ValidationError(f"expected a uint8 or uint16 image, got {a.dtype}", field="image")
+    if a.ndim == 2 or (a.ndim == 3 and a.shape[2] == 1):
+        return cv2.cvtColor(a.reshape(a.shape[0], a.shape[1]), cv2.COLOR_GRAY2BGR)
+    if a.ndim == 3 and a.shape[2] == 4:
+        return cv2.cvtColor(a, cv2.COLOR_BGRA2BGR)
+    if a.ndim == 3 and a.shape[2] == 3:
+        return np.ascontiguousarray(a)
+    raise ValidationError(f"expected an (H, W[, 1|3|4]) image, got shape {a.shape}", field="image")
