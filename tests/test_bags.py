@@ -60,6 +60,8 @@ def test_pair_stamps_long_chain_is_cut_but_pairs_all():
     right = [t + 2 * MS for t in left]
     pairs, ul, ur = pair_stamps(left, right, 10 * MS)
     assert len(pairs) >= 998 and all(abs(left[i] - right[j]) <= 10 * MS for i, j in pairs)
+    # Cut at the widest gaps (3 ms between a right frame and the next left one), no pair is lost.
+    assert pairs == [(k, k) for k in range(1000)]
 
 
 def test_pair_stamps_rejects_negative_gate():

@@ -125,7 +125,8 @@ class BagPairing:
 
 # -- pairing -------------------------------------------------------------------------------------
 #: A cluster of frames whose stamps chain within the tolerance is paired optimally in one
-#: assignment; longer chains (a tolerance near the frame period) are cut into windows this long.
+#: assignment; longer chains (a tolerance near the frame period) are cut into pieces of at most
+#: this many stamps.
 _MAX_CLUSTER = 400
 
 
@@ -136,7 +137,8 @@ def pair_stamps(left_stamps: Sequence[int], right_stamps: Sequence[int], max_ske
     Among all one-to-one pairings that use only pairs with ``|left - right| <= max_skew_ns``,
     take one with the most pairs and, among those, the smallest total skew (an optimal
     assignment per cluster of stamps that chain within the tolerance; equal skews go to the
-    earlier frame).
+    earlier frame). A cluster longer than 400 stamps (a tolerance near the frame period chains
+    the whole bag) is cut at its widest gaps and is optimal within each piece only.
 
     Parameters
     ----------
@@ -152,8 +154,6 @@ def pair_stamps(left_stamps: Sequence[int], right_stamps: Sequence[int], max_ske
     unmatched_left, unmatched_right : list of int
         Indices of the frames without a partner, sorted.
     """
-    from scipy.optimize import linear_sum_assignment
-
     if not max_skew_ns >= 0:
         raise ValidationError(f"must be >= 0, got {max_skew_ns!r}", field="max_skew")
     L = np.asarray(left_stamps, dtype=np.int64).reshape(-1)
@@ -169,27 +169,39 @@ def pair_stamps(left_stamps: Sequence[int], right_stamps: Sequence[int], max_ske
     bounds = np.concatenate([[0], cuts, [stamps.size]]).astype(int)
     pairs: list[tuple[int, int]] = []
     for a, b in zip(bounds[:-1], bounds[1:]):
-        for s in range(a, b, _MAX_CLUSTER):
-            e = min(s + _MAX_CLUSTER, b)
-            li = idx[s:e][side[s:e] == 0]
-            ri = idx[s:e][side[s:e] == 1]
-            if li.size == 0 or ri.size == 0:
-                continue
-            dt = np.abs(L[li][:, None] - R[ri][None, :]).astype(float)
-            ok = dt <= gate
-            if not ok.any():
-                continue
-            # Tie-break towards earlier frames by a fraction of a nanosecond.
-            tie = (np.arange(li.size)[:, None] + np.arange(ri.size)[None, :]) / (4.0 * (li.size + ri.size))
-            big = (gate + 1.0) * (min(dt.shape) + 1) * 4.0
-            r, k = linear_sum_assignment(np.where(ok, dt + tie, big))
-            keep = ok[r, k]
-            pairs += [(int(li[i]), int(ri[j])) for i, j in zip(r[keep], k[keep])]
+        s = a
+        while s < b:
+            e = b
+            if e - s > _MAX_CLUSTER:
+                # Cut an over-long chain at its widest gap in the window's last quarter.
+                lo = s + 3 * _MAX_CLUSTER // 4
+                e = lo + 1 + int(np.argmax(np.diff(stamps[lo:s + _MAX_CLUSTER + 1])))
+            pairs += _assign_window(L, R, idx[s:e], side[s:e], gate)
+            s = e
     pairs.sort(key=lambda p: (int(L[p[0]]), int(R[p[1]]), p[0]))
     used_l = {p[0] for p in pairs}
     used_r = {p[1] for p in pairs}
     return (pairs, [i for i in range(L.size) if i not in used_l],
             [j for j in range(R.size) if j not in used_r])
+
+
+def _assign_window(L, R, idx, side, gate: int) -> list[tuple[int, int]]:
+    """The optimal gated one-to-one assignment of one window of merged stamps."""
+    from scipy.optimize import linear_sum_assignment
+
+    li, ri = idx[side == 0], idx[side == 1]
+    if li.size == 0 or ri.size == 0:
+        return []
+    dt = np.abs(L[li][:, None] - R[ri][None, :]).astype(float)
+    ok = dt <= gate
+    if not ok.any():
+        return []
+    # Tie-break towards earlier frames by a fraction of a nanosecond.
+    tie = (np.arange(li.size)[:, None] + np.arange(ri.size)[None, :]) / (4.0 * (li.size + ri.size))
+    big = (gate + 1.0) * (min(dt.shape) + 1) * 4.0
+    r, k = linear_sum_assignment(np.where(ok, dt + tie, big))
+    keep = ok[r, k]
+    return [(int(li[i]), int(ri[j])) for i, j in zip(r[keep], k[keep])]
 
 
 # -- opening a bag -------------------------------------------------------------------------------
