@@ -169,7 +169,7 @@ def _run_map(args) -> int:
         print(f"stereoloc: warning: {args.truth}: the alignment is ambiguous (another motion fits "
               f"{a.runner_up_inliers} trees with RMS {a.runner_up_rms_m:.3f} m, the chosen one {a.inliers} "
               f"with {a.rms_residual_m:.3f} m): a regular grid or one straight row cannot be aligned "
-              "by shape; survey a few trees in the map frame or add an id", file=sys.stderr)
+              "by shape; survey a few trees in the map frame", file=sys.stderr)
     fmt = args.format or (format_from_suffix(args.output) if args.output else None) or "markdown"
     s = report.summary
     if args.output:
