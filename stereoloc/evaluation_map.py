@@ -19,8 +19,8 @@ Surveyed trees without a match are **missed**. Map trees whose ``status`` is not
 When the survey is in another frame (RTK easting/northing, a total station's own axes),
 :func:`align_survey` finds the rigid 2D motion ``T2_map_survey`` first: candidate motions from
 pairs of trees whose spacings agree (RANSAC-like, every candidate scored by the trees it brings
-within the gate), then least squares on the matched trees, iterated with the matching and
-robust to outliers (Huber weights). Only rotation and translation: a survey in another scale or
+within the gate), then least squares on the matched trees weighted by the map's 1/σ², iterated
+with the matching and robust to outliers (Huber weights on the σ-normalised residuals). Only rotation and translation: a survey in another scale or
 handedness is a different problem (a wrong unit or a mirrored axis) and is not hidden.
 
 Stages::
@@ -419,19 +419,21 @@ def _gated_pairs(T: np.ndarray, S: np.ndarray, M: np.ndarray, kd_map, gate_m: fl
     return si[r], mj[k]
 
 
-def _refine(T: np.ndarray, S, M, kd_map, gate_m: float, max_iterations: int):
-    """Match + robust least squares until the motion stops moving: ``(T, inliers, rms, iterations)``."""
+def _refine(T: np.ndarray, S, M, kd_map, gate_m: float, max_iterations: int, w_map: np.ndarray):
+    """Match + robust weighted least squares until the motion stops moving:
+    ``(T, inliers, rms, iterations)``. ``w_map`` (per map tree, 1/σ² up to a factor) lets the
+    well-placed trees weigh more; Huber weights on the σ-normalised residuals damp the rest."""
     it = 0
     for it in range(1, max_iterations + 1):
         r, k = _gated_pairs(T, S, M, kd_map, gate_m)
         if len(r) < 2:
             break
-        w = np.ones(len(r))
-        for _ in range(5):      # Huber IRLS: a tree the map has slightly wrong pulls less
+        w = w_map[k].copy()
+        for _ in range(5):
             T_new = se2_fit(S[r], M[k], w)
-            res = np.linalg.norm(_apply(T_new, S[r]) - M[k], axis=1)
-            delta = max(1.4826 * float(np.median(res)), 1e-3)
-            w = np.where(res <= delta, 1.0, delta / np.maximum(res, 1e-12))
+            res = np.linalg.norm(_apply(T_new, S[r]) - M[k], axis=1) * np.sqrt(w_map[k])
+            delta = max(1.4826 * float(np.median(res)), 1e-9)
+            w = w_map[k] * np.where(res <= delta, 1.0, delta / np.maximum(res, 1e-300))
         moved = np.abs(T_new - T).max()
         T = T_new
         if moved < 1e-9:
@@ -480,6 +482,11 @@ def align_survey(survey: Sequence[SurveyTree], trees: Sequence[MapTree], *,
         raise ValidationError(f"aligning needs >= 2 surveyed and >= 2 ok map trees, got {len(S)} and "
                               f"{len(M)}", field="--align")
     kd_map, kd_survey = cKDTree(M), cKDTree(S)
+    var = np.array([trees[i].sigma_x_m ** 2 + trees[i].sigma_z_m ** 2 for i in valid], dtype=float)
+    known = np.isfinite(var) & (var > 0)
+    # 1/σ² relative to the median tree; trees without σ count as a median one.
+    ref = float(np.median(var[known])) if known.any() else 1.0
+    w_map = np.where(known, ref / np.where(known, var, 1.0), 1.0)
     batches = list(_candidates(S, M, gate_m, rng, max_hypotheses))
     Ts = np.concatenate(batches) if batches else np.zeros((0, 3, 3))
     if len(Ts) > _FULL_SCORE and len(M) > _PROBE_TREES:
@@ -502,7 +509,7 @@ def align_survey(survey: Sequence[SurveyTree], trees: Sequence[MapTree], *,
             picked.append(T)
     refined = []
     for T in picked:
-        T2, n, rms, it = _refine(T, S, M, kd_map, gate_m, max_iterations)
+        T2, n, rms, it = _refine(T, S, M, kd_map, gate_m, max_iterations, w_map)
         if all(_distinct(T2, R[0], M, gate_m) for R in refined):
             refined.append((T2, n, rms, it))
     refined.sort(key=lambda x: (-x[1], x[2]))
