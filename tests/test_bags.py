@@ -123,18 +123,19 @@ def test_bayer_is_demosaiced_like_opencv(tmp_path):
     assert np.array_equal(p.left, cv2.cvtColor(mosaic, cv2.COLOR_BayerBG2BGR))
 
 
-def test_compressed_png_exact_and_jpeg_decoded(tmp_path):
+@pytest.mark.parametrize("ros1", [False, True], ids=["ros2", "ros1"])
+def test_compressed_png_exact_and_jpeg_decoded(tmp_path, ros1):
     import cv2
 
-    ts = typestore()
+    ts = typestore(ros1)
     msgs = []
     for k in range(4):
         t = T0 + k * 100 * MS
         ok, png = cv2.imencode(".png", frame(k, (20, 24, 3)))
         ok2, jpg = cv2.imencode(".jpg", frame(k, (20, 24, 3), 1), [cv2.IMWRITE_JPEG_QUALITY, 90])
-        msgs += [("/l", t, compressed_msg(ts, png.tobytes(), "png", t)),
-                 ("/r", t + MS, compressed_msg(ts, jpg.tobytes(), "bgr8; jpeg compressed bgr8", t + MS))]
-    bag = write_bag(tmp_path / "b", msgs)
+        msgs += [("/l", t, compressed_msg(ts, png.tobytes(), "png", t, ros1=ros1)),
+                 ("/r", t + MS, compressed_msg(ts, jpg.tobytes(), "bgr8; jpeg compressed bgr8", t + MS, ros1=ros1))]
+    bag = write_bag(tmp_path / ("b.bag" if ros1 else "b"), msgs, ros1=ros1)
     got = list(iter_bag_pairs(bag, "/l", "/r", max_skew_ms=2))
     assert len(got) == 4
     for k, p in enumerate(got):

@@ -167,3 +167,12 @@ def test_bgr8_pairs_equal_read_image_of_the_extracted_pngs(tmp_path, cli):
 
     with pytest.raises(ValidationError, match="uint8 or uint16"):
         to_bgr8(np.zeros((2, 2), np.float32))
+
+
+def test_no_pairs_within_the_tolerance_warns(tmp_path, cli):
+    bag = _bag(tmp_path, "mono8", skew_ms=(50,) * 7, drop_right=())
+    code, so, se = cli("extract", "--bag", bag, "--left-topic", "/cam/left", "--right-topic", "/cam/right",
+                       "-o", tmp_path / "o")
+    assert code == 0 and "wrote 0 pairs" in so and "left out 7 of 7 left and 7 of 7 right" in so
+    assert "warning: no pairs within 10 ms" in se
+    assert (tmp_path / "o" / "timestamps.csv").read_text() == "index,left_stamp_ns,right_stamp_ns\n"
