@@ -178,6 +178,12 @@ def test_not_a_bag_and_wrong_type(tmp_path):
         scan_bag(junk, "/l", "/r")
     with pytest.raises(FileFormatError, match="no such bag"):
         scan_bag(tmp_path / "nothing.bag", "/l", "/r")
+    (tmp_path / "empty").mkdir()                       # a folder without metadata.yaml
+    with pytest.raises(FileFormatError, match=r"empty: a folder without metadata.yaml is not a ROS 2 bag$"):
+        scan_bag(tmp_path / "empty", "/l", "/r")
+    (tmp_path / "empty" / "run_0.bag").write_bytes(b"")
+    with pytest.raises(FileFormatError, match=r"it holds ROS 1 bags: give one, e\.g\. run_0\.bag"):
+        scan_bag(tmp_path / "empty", "/l", "/r")
     ts = typestore()
     s = ts.types["std_msgs/msg/String"](data="x")
     bag = write_bag(tmp_path / "b", [("/l", T0, s), ("/r", T0, s)])

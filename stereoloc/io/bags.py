@@ -211,6 +211,11 @@ def _bag_paths(path: Path) -> list[Path]:
     # A ROS 2 bag is a folder with metadata.yaml; accept its .db3/.mcap file too.
     if path.is_file() and path.suffix in (".db3", ".mcap") and (path.parent / "metadata.yaml").is_file():
         return [path.parent]
+    if path.is_dir() and not (path / "metadata.yaml").is_file():
+        ros1 = sorted(f.name for f in path.glob("*.bag"))
+        raise FileFormatError("a folder without metadata.yaml is not a ROS 2 bag" +
+                              (f" (it holds ROS 1 bags: give one, e.g. {ros1[0]})" if ros1 else ""),
+                              source=path)
     return [path]
 
 
@@ -219,8 +224,9 @@ def _open_reader(path: Path):
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    reader = AnyReader(_bag_paths(path), default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+    paths = _bag_paths(path)
     try:
+        reader = AnyReader(paths, default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader.open()
     except Exception as e:      # rosbags raises its own ReaderError/AnyReaderError, or OSError/KeyError
         raise FileFormatError(f"not a readable ROS 1 or ROS 2 bag ({type(e).__name__}: {e})",
