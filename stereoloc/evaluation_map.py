@@ -20,8 +20,10 @@ When the survey is in another frame (RTK easting/northing, a total station's own
 :func:`align_survey` finds the rigid 2D motion ``T2_map_survey`` first: candidate motions from
 pairs of trees whose spacings agree (RANSAC-like, every candidate scored by the trees it brings
 within the gate), then least squares on the matched trees weighted by the map's 1/σ², iterated
-with the matching and robust to outliers (Huber weights on the σ-normalised residuals). Only rotation and translation: a survey in another scale or
-handedness is a different problem (a wrong unit or a mirrored axis) and is not hidden.
+with the matching and robust to outliers (Huber weights on the σ-normalised residuals). When
+another distinct motion fits nearly as well (a regular grid, one straight row), the alignment
+says it is ambiguous. Only rotation and translation: a survey in another scale or handedness
+is a different problem (a wrong unit or a mirrored axis) and is not hidden.
 
 Stages::
 
