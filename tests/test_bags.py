@@ -179,10 +179,7 @@ def test_not_a_bag_and_wrong_type(tmp_path):
     with pytest.raises(FileFormatError, match="no such bag"):
         scan_bag(tmp_path / "nothing.bag", "/l", "/r")
     (tmp_path / "empty").mkdir()                       # a folder without metadata.yaml
-    with pytest.raises(FileFormatError, match=r"empty: a folder without metadata.yaml is not a ROS 2 bag$"):
-        scan_bag(tmp_path / "empty", "/l", "/r")
-    (tmp_path / "empty" / "run_0.bag").write_bytes(b"")
-    with pytest.raises(FileFormatError, match=r"it holds ROS 1 bags: give one, e\.g\. run_0\.bag"):
+    with pytest.raises(FileFormatError, match=r"empty: neither a ROS 2 bag \(no metadata.yaml\) nor a folder"):
         scan_bag(tmp_path / "empty", "/l", "/r")
     ts = typestore()
     s = ts.types["std_msgs/msg/String"](data="x")
@@ -235,3 +232,17 @@ def test_bad_messages_are_file_errors(tmp_path):
     junk = compressed_msg(ts, b"definitely not a jpeg", "jpeg", T0)
     with pytest.raises(FileFormatError, match=r"b: topic /c: cannot decode a compressed image \(format 'jpeg'\)"):
         image_from_msg(junk, "sensor_msgs/msg/CompressedImage", source="b", topic="/c")
+
+
+def test_split_ros1_recording_read_as_one(tmp_path):
+    # rosbag record --split: run_0.bag, run_1.bag, ... in a folder; a pair may straddle two parts.
+    ts = typestore(True)
+    parts = tmp_path / "run"
+    parts.mkdir()
+    msgs = _raw_stereo(ts, 9, "mono8", (6, 8), ros1=True, skew_ms=2)
+    for n, chunk in enumerate((msgs[:5], msgs[5:11], msgs[11:])):
+        write_bag(parts / f"run_{n}.bag", chunk, ros1=True)
+    got = list(iter_bag_pairs(parts, "/left", "/right"))
+    assert len(got) == 9
+    assert all(np.array_equal(p.left, frame(k, (6, 8), 0)) and np.array_equal(p.right, frame(k, (6, 8), 1))
+               for k, p in enumerate(got))

@@ -30,7 +30,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("extract", help=HELP, description=DESCRIPTION, epilog=EPILOG,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--bag", required=True, metavar="BAG",
-                   help="a ROS 1 .bag file or a ROS 2 bag folder (or its .db3/.mcap file)")
+                   help="a ROS 1 .bag file (or a folder of the parts of a split recording), or a ROS 2 "
+                        "bag folder (or its .db3/.mcap file)")
     p.add_argument("--left-topic", required=True, metavar="TOPIC", help="the left camera's image topic")
     p.add_argument("--right-topic", required=True, metavar="TOPIC", help="the right camera's image topic")
     p.add_argument("--max-skew-ms", type=float, default=10.0, metavar="MS",

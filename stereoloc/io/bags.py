@@ -212,11 +212,19 @@ def _bag_paths(path: Path) -> list[Path]:
     if path.is_file() and path.suffix in (".db3", ".mcap") and (path.parent / "metadata.yaml").is_file():
         return [path.parent]
     if path.is_dir() and not (path / "metadata.yaml").is_file():
-        ros1 = sorted(f.name for f in path.glob("*.bag"))
-        raise FileFormatError("a folder without metadata.yaml is not a ROS 2 bag" +
-                              (f" (it holds ROS 1 bags: give one, e.g. {ros1[0]})" if ros1 else ""),
-                              source=path)
+        # A split ROS 1 recording (rosbag record --split): its parts, read as one bag.
+        parts = sorted((f for f in path.glob("*.bag") if f.is_file()), key=lambda f: _natural(f.name))
+        if not parts:
+            raise FileFormatError("neither a ROS 2 bag (no metadata.yaml) nor a folder of ROS 1 .bag files",
+                                  source=path)
+        return parts
     return [path]
+
+
+def _natural(s: str):
+    import re
+
+    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", s)]
 
 
 @contextlib.contextmanager
@@ -319,7 +327,8 @@ def iter_bag_pairs(path: str | os.PathLike, left_topic: str, right_topic: str, *
 
     Parameters
     ----------
-    path : a ROS 1 ``.bag`` file or a ROS 2 bag folder (or its ``.db3``/``.mcap`` file)
+    path : a ROS 1 ``.bag`` file, a folder of them (the parts of a split recording, read as
+        one), or a ROS 2 bag folder (or its ``.db3``/``.mcap`` file)
     left_topic, right_topic : str
         Topics of ``sensor_msgs/Image`` or ``sensor_msgs/CompressedImage`` messages.
     max_skew_ms : float
