@@ -25,6 +25,7 @@ __all__ = [
     "T_ground_cam_from_mount",
     "mount_from_R_ground_cam",
     "T_alley_ground",
+    "T2_alley_ground",
     "contact_from_axis",
     "axis_from_contact",
 ]
@@ -166,3 +167,13 @@ def axis_from_contact(contact_xz_m: np.ndarray, radius_m: np.ndarray | float) ->
     r = np.asarray(radius_m, dtype=float)[..., None]
     n = np.linalg.norm(c, axis=-1, keepdims=True)
     return c * (1.0 + r / n)
+
+
+def T2_alley_ground(yaw_deg: float, offset_m: float, forward_m: float = 0.0) -> np.ndarray:
+    """The (x, z) part of :func:`T_alley_ground` as a 3x3 2D transform:
+    ``[x_A, z_A, 1] = T2 @ [x_G, z_G, 1]``."""
+    T = T_alley_ground(yaw_deg, offset_m, forward_m)
+    T2 = np.eye(3)
+    T2[np.ix_([0, 1], [0, 1])] = T[np.ix_([0, 2], [0, 2])]
+    T2[[0, 1], 2] = T[[0, 2], 3]
+    return T2

@@ -209,3 +209,60 @@ def ground_points(rect, disparity_px: np.ndarray, *, exclude_boxes_rect=(), step
     p = rect.left_from_rect(p_rect)
     ok = np.all(np.isfinite(p), axis=1) & (p[:, 1] > 0) & (p[:, 2] > 0) & (p[:, 2] < max_distance_m)
     return p[ok]
+
+
+# -- pixels on the ground (monocular) ---------------------------------------------------------
+# Where a pixel's ray meets the ground plane, and the ground line an image line is the picture
+# of: the monocular navigation method (stereoloc navline --method mono) and the cost of the
+# image bisector on the ground.
+from .lines import Line2D, as_points_2d  # noqa: E402
+
+__all__ += ["ground_from_pixels", "ground_line_from_image"]
+
+
+def ground_from_pixels(uv_px, camera, T_ground_cam: np.ndarray) -> np.ndarray:
+    """Where the rays through pixels meet the ground plane: ``(x_m, z_m)`` (N, 2) in G.
+
+    ``uv_px`` (N, 2) in the original image of ``camera`` (a :class:`stereoloc.rig.CameraModel`)
+    is undistorted, turned into rays, moved to G with ``T_ground_cam`` (4, 4; e.g.
+    ``Mount.T_ground_cam()``) and intersected with ``y = 0``. Monocular and only as good as the
+    flat-ground and mount assumptions; NaN where a ray does not reach the ground ahead (at or
+    above the horizon).
+    """
+    uv = as_points_2d(uv_px, "uv_px")
+    out = np.full((len(uv), 2), np.nan)
+    fin = np.all(np.isfinite(uv), axis=1)
+    if not np.any(fin):
+        return out
+    T = np.asarray(T_ground_cam, dtype=float)
+    rays = camera.rays_from_pixels(uv[fin]) @ T[:3, :3].T
+    o = T[:3, 3]
+    down = rays[:, 1] > 1e-9
+    t = np.where(down, -o[1] / np.where(down, rays[:, 1], 1.0), np.nan)
+    p = o + rays * t[:, None]
+    res = p[:, [0, 2]]
+    res[~down | (t <= 0)] = np.nan
+    out[fin] = res
+    return out
+
+
+def ground_line_from_image(line: Line2D, camera, T_ground_cam: np.ndarray, *,
+                           v_px: tuple[float, float]) -> Line2D | None:
+    """The ground line (frame G) that an image line is the picture of.
+
+    Two points of ``line`` (at image rows ``v_px``) are put on the ground with
+    :func:`ground_from_pixels`. This turns an image line into a heading and offset
+    (:func:`heading_offset`), and measures what the image bisector's bias costs on the ground.
+    ``None`` when a point's ray does not reach the ground or the line is horizontal.
+    """
+    if line.frame != "image":
+        raise ValidationError("expected an image line", field="frame")
+    uv = line.u_of_v()
+    if uv is None:
+        return None
+    v = np.asarray(v_px, dtype=float).reshape(2)
+    xz = ground_from_pixels(np.stack([uv[0] * v + uv[1], v], axis=1), camera, T_ground_cam)
+    if not np.all(np.isfinite(xz)) or float(np.hypot(*(xz[1] - xz[0]))) == 0.0:
+        return None
+    return Line2D(xz[0], xz[1] - xz[0], "ground")
+

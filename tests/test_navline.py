@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from stereoloc import navline as nl
+from stereoloc import rowsplit
 from stereoloc.errors import ValidationError
 from stereoloc.frames import T_alley_ground, invert_T, transform_points
 from stereoloc.io.jsonio import dumps
@@ -130,7 +131,7 @@ def test_kmeans_split_is_the_optimal_two_split():
     # the vectorised form used by the direction search agrees, row by row
     X = rng.normal(size=(30, 9))
     X[4] = 1.5
-    np.testing.assert_allclose(nl._best_split_sse_many(X), [nl._best_split(x)[0] for x in X], atol=1e-12)
+    np.testing.assert_allclose(rowsplit._best_split_sse_many(X), [rowsplit._best_split(x)[0] for x in X], atol=1e-12)
 
 
 def test_total_least_squares_against_an_optimiser():

@@ -224,7 +224,7 @@ class Poses:
 
     def T2_for(self, image: str) -> np.ndarray | None:
         """The 2D transform (3, 3) from ``image``'s ground frame to the poses' frame."""
-        from ..navline import T2_alley_ground
+        from ..frames import T2_alley_ground
 
         k = self._find(image)
         if k is None:

@@ -60,7 +60,7 @@ def annotate(image: np.ndarray, nav, *, uv_px=None, image_rows=None, marked=None
     """
     import cv2
 
-    from ..navline import bisector
+    from ..lines import bisector
 
     img = image.copy()
     if img.ndim == 2:
