@@ -83,15 +83,6 @@ def average_precision(recall: np.ndarray, precision: np.ndarray) -> float:
     return float(np.sum((mrec[i + 1] - mrec[i]) * mpre[i + 1]))
 
 
-@dataclass(frozen=True)
-class _Scored:
-    """One class's predictions over all images, best first, with TP flags per IoU threshold."""
-
-    scores: np.ndarray          # (K,)
-    tp: np.ndarray              # (K, T) bool
-    n_truth: int
-
-
 def match_detections(preds: Sequence[Detection], truth: Sequence[Detection],
                      iou_thresholds: Sequence[float] = IOU_THRESHOLDS) -> tuple[np.ndarray, np.ndarray]:
     """Match one image's predictions of one class to its labels.
