@@ -138,9 +138,9 @@ def test_statuses_and_flags():
     assert fixes[1].status == "bad_box" and math.isnan(fixes[1].u_px) and math.isnan(fixes[1].Z_m)
     assert fixes[2].status == "bad_box"
     assert "truncated" in fixes[3].flag_set and fixes[3].u_px == pytest.approx((0 + good.xmax) / 2)
-    assert fixes[4].status in ("no_depth", "ok", "out_of_range")
-    if fixes[4].status == "no_depth":
-        assert math.isnan(fixes[4].distance_m) and math.isnan(fixes[4].sigma_distance_m)
+    # a box on the sky/canopy has no trunk texture to match: no depth (measured: flag "weak")
+    assert fixes[4].status == "no_depth"
+    assert math.isnan(fixes[4].distance_m) and math.isnan(fixes[4].sigma_distance_m)
     near = locate_pair(pr.rig, pr.left, pr.right, [good], options=LocateOptions(max_distance_m=2.0))
     assert near[0].status in ("out_of_range", "no_depth")
     # without a mount there is no ground frame: camera-frame values only

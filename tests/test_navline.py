@@ -296,7 +296,22 @@ def test_parallel_lines_with_known_spacing_against_an_optimiser():
     # free parallel fit: direction from the pooled centred scatter
     fa, fb = nl.fit_parallel_lines(a, b)
     assert nl.deviation_deg(fa, fb) == 0.0
-    assert abs(-nl.heading_offset(nl.bisector(fa, fb))[0] + 4.0) < 0.3 or True
+
+    def free_cost(x):
+        d = np.array([math.sin(x[0]), math.cos(x[0])])
+        n = np.array([d[1], -d[0]])
+        return float(np.sum((a @ n - x[1]) ** 2) + np.sum((b @ n - x[2]) ** 2))
+
+    th = math.atan2(fa.direction[0], fa.direction[1])
+    mine = free_cost([th, float(fa.normal @ fa.p), float(fb.normal @ fb.p)])
+    ref = minimize(free_cost, [th + 0.02, float(fa.normal @ fa.p) + 0.05,
+                               float(fb.normal @ fb.p) - 0.05], method="Nelder-Mead",
+                   options={"xatol": 1e-12, "fatol": 1e-14, "maxiter": 8000})
+    assert mine <= ref.fun + 1e-9
+    # the camera is turned 4 deg: this seed's fit says 3.847 deg (0.153 off); 20 points with
+    # 5 cm noise along 14 m give a direction sd of about 0.14 deg, and seeds 20-39 stayed
+    # within 0.24 deg
+    assert nl.heading_offset(nl.bisector(fa, fb))[0] == pytest.approx(4.0, abs=0.3)
     assert nl.fit_parallel_lines(a[:1], b[:1]) is None
 
 
