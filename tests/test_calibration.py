@@ -15,10 +15,7 @@ from stereoloc.errors import CalibrationError, ValidationError
 from stereoloc.rig import CameraModel, ImageSize, StereoRig
 
 # Tolerances of the "Done when" (fx, fy relative; cx, cy px; baseline relative; angle deg).
-FOCAL_TOL = 0.002
-PRINCIPAL_TOL_PX = 1.5
-BASELINE_TOL = 0.002
-ROTATION_TOL_DEG = 0.05
+from tolerances import BASELINE_TOL, FOCAL_TOL, PRINCIPAL_TOL_PX_AT_1280 as PRINCIPAL_TOL_PX, ROTATION_TOL_DEG
 #: corner noise of the synthetic views, px per coordinate (what the sector-based detector
 #: reaches on the simulator's renders is below this; see test_calibration_sim.py)
 NOISE_PX = 0.1

@@ -22,10 +22,7 @@ from calibsynth import rotation_error_deg
 from stereoloc.calibration import calibrate_stereo
 from stereoloc.corners import detect_corners_many, pair_corners
 
-FOCAL_TOL = 0.002
-PRINCIPAL_TOL_PX_AT_1280 = 1.5
-BASELINE_TOL = 0.002
-ROTATION_TOL_DEG = 0.05
+from tolerances import BASELINE_TOL, FOCAL_TOL, PRINCIPAL_TOL_PX_AT_1280, ROTATION_TOL_DEG
 N_VIEWS = 20
 #: corner accuracy the detector reaches on the renders (px RMS per coordinate)
 CORNER_RMS_PX = 0.1

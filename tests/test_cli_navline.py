@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from test_navline import (HEADING_TOL_DEG, OFFSET_TOL_M, alley_to_ground, located_sequence, orchard_rows,
-                          pinhole_uv)
+from test_navline import alley_to_ground, located_sequence, orchard_rows, pinhole_uv
+from tolerances import HEADING_TOL_DEG, OFFSET_TOL_M
 
 COLUMNS = ["image", "det_id", "u_px", "v_px", "x_m", "z_m", "axis_x_m", "axis_z_m", "status"]
 

@@ -18,10 +18,9 @@ from stereoloc import rowsplit
 from stereoloc.errors import ValidationError
 from stereoloc.frames import T_alley_ground, invert_T, transform_points
 from stereoloc.io.jsonio import dumps
+from tolerances import HEADING_TOL_DEG, OFFSET_TOL_M
 
-#: Done-when tolerances of issue 8 (ground method on located trunks) and the seed's worst case.
-HEADING_TOL_DEG = 0.5
-OFFSET_TOL_M = 0.03
+#: The seed's worst row-line deviation.
 SEED_MAX_DEVIATION_DEG = 1.64
 #: Noise-free geometry must come out to rounding.
 EXACT = 1e-9
