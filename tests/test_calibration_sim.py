@@ -83,6 +83,7 @@ def seed_full():
     return board, truth, views, pairs, planted
 
 
+@pytest.mark.slow
 def test_seed_board_corners_are_accurate(seed_full):
     board, truth, views, pairs, _ = seed_full
     assert sum(1 for p in pairs if len(p.ids) == board.n_corners) >= N_VIEWS - 1
@@ -90,6 +91,7 @@ def test_seed_board_corners_are_accurate(seed_full):
     assert np.sqrt(np.mean(e ** 2)) < CORNER_RMS_PX
 
 
+@pytest.mark.slow
 def test_seed_board_1280x720_recovers_rig_and_rejects_exactly_the_planted(seed_full):
     board, truth, views, pairs, planted = seed_full
     assert all(p.left.found and p.right.found for p in planted)
@@ -108,6 +110,7 @@ def test_seed_board_1280x720_recovers_rig_and_rejects_exactly_the_planted(seed_f
 
 
 # -- a 10x7-square board (9x6 inner corners) ----------------------------------------------
+@pytest.mark.slow
 def test_9x6_board_recovers_rig():
     board = simcache.board("chess9x6")
     truth = simcache.rig("example", (960, 540))
@@ -129,6 +132,7 @@ def test_9x6_board_recovers_rig():
 
 
 # -- ChArUco with the board partly out of frame -----------------------------------------------
+@pytest.mark.slow
 def test_charuco_partial_views_recover_rig():
     board = simcache.board("charuco8x6")
     truth = simcache.rig("example", (960, 540))

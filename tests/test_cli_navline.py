@@ -255,6 +255,7 @@ def test_cli_errors_are_one_line_exit_2(cli, scene, argv, needle):
 
 
 # -- end to end on the simulator: sequence -> locate -> navline --poses ------------------------
+@pytest.mark.slow
 def test_sequence_pooled_over_frames_end_to_end(cli, tmp_path):
     """Three located frames of the default orchard (test_navline.located_sequence)."""
     from stereoloc.io.simfiles import write_poses_csv

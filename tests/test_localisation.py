@@ -173,6 +173,7 @@ def test_mount_override_moves_the_ground_frame():
     assert c[0].ok and c[0].Z_m == pytest.approx(a[0].Z_m, rel=0.03) and a[0].z_m != c[0].z_m
 
 
+@pytest.mark.slow
 def test_uncertainty_is_calibrated():
     """RMS of error / sigma on x, z and distance in [0.8, 1.25] over >= 200 trunks."""
     pairs = [simcache.orchard_pair("example", s, size=SIGMA_SIZE) for s in SIGMA_SEEDS]
@@ -188,6 +189,7 @@ def test_uncertainty_is_calibrated():
     assert np.all(rms >= SIGMA_RMS_RANGE[0]) and np.all(rms <= SIGMA_RMS_RANGE[1]), rms
 
 
+@pytest.mark.slow
 def test_ground_auto_with_pitch_and_roll():
     """Pitch 5 deg, roll 2 deg: the fitted ground keeps the errors within 1.5x of the known mount."""
     pairs = [simcache.orchard_pair_full("example", s, pitch_deg=5.0, roll_deg=2.0) for s in TILT_SEEDS]
@@ -232,6 +234,7 @@ MOUNT_ERRORS = (Mount(1.05, 0.0, 0.0), Mount(1.0, 1.5, 0.0), Mount(1.0, 0.0, 1.0
 MOUNT_ERROR_LOST_MAX = 3           # trunks (of ~70) the ground-ray check may lose to a wrong mount
 
 
+@pytest.mark.slow
 def test_ground_check_tolerates_a_wrong_mount():
     """A mount 5 cm too high, 1.5 deg pitch or 1 deg roll off shifts, tilts or scales every
     trunk's ground disparity alike: the check fits that per pair and does not reject trunks."""

@@ -464,6 +464,54 @@ def test_pooling_frames_gives_the_newest_frames_heading_and_offset():
     assert nl.pool_frames([], [])[0].shape == (0, 2)
 
 
+def test_pooled_navline_orders_frames_and_gives_each_frames_pose():
+    """navline_pooled on exact points of four frames handed over shuffled: the order keys put
+    them back, the fit is the newest frame's, and every frame's heading and offset is its pose."""
+    poses = [(-4.0, 0.25, 0.0), (-1.0, 0.15, 2.0), (3.0, 0.05, 4.0), (6.0, -0.1, 6.0)]
+    pts, T2s = [], []
+    for yaw, off, fwd in poses:
+        zA = fwd + np.array([2.5, 4.5])
+        pA = np.concatenate([np.stack([np.full(2, -1.5), zA], 1), np.stack([np.full(2, 1.5), zA + 0.8], 1)])
+        pts.append(alley_to_ground(pA, yaw, off, fwd))
+        T2s.append(nl.T2_alley_ground(yaw, off, fwd))
+    shuffled = [2, 0, 3, 1]
+    fit = nl.navline_pooled([pts[i] for i in shuffled], [T2s[i] for i in shuffled],
+                            order_keys=shuffled, parallel=True)
+    assert list(fit.order) == [1, 3, 0, 2]
+    assert fit.nav.status == "ok" and list(fit.n_points) == [4, 4, 4, 4]
+    assert fit.nav.heading_deg == pytest.approx(6.0, abs=EXACT)
+    assert fit.nav.offset_m == pytest.approx(-0.1, abs=EXACT)
+    np.testing.assert_allclose(fit.heading_deg, [p[0] for p in poses], atol=EXACT)
+    np.testing.assert_allclose(fit.offset_m, [p[1] for p in poses], atol=EXACT)
+    np.testing.assert_array_equal(fit.points_xz_m, nl.pool_frames(pts, T2s)[0])
+    with pytest.raises(ValueError):
+        fit.heading_deg[0] = 0.0
+    # no frames: no points, no centre line, nothing per frame
+    empty = nl.navline_pooled([], [])
+    assert empty.nav.status == "no_points" and len(empty.order) == 0 and len(empty.heading_deg) == 0
+    # one row only: no centre line, so every frame's heading and offset is NaN
+    one = nl.navline_pooled([p[:2] for p in pts], T2s)
+    assert one.nav.centre is None and np.all(np.isnan(one.heading_deg))
+    with pytest.raises(ValidationError) as e:
+        nl.navline_pooled(pts, T2s[:2])
+    assert e.value.field == "poses"
+
+
+def test_compatibility_names_are_the_moved_objects():
+    """stereoloc.navline still offers every name it had, as the very objects of their new homes."""
+    from stereoloc import frames, ground, lines, naveval
+
+    assert nl.Line2D is lines.Line2D and nl.fit_line is lines.fit_line
+    assert nl.fit_line_ransac is lines.fit_line_ransac and nl.bisector is lines.bisector
+    assert nl.classify_kmeans is rowsplit.classify_kmeans
+    assert nl.lateral_direction is rowsplit.lateral_direction
+    assert nl.ground_from_pixels is ground.ground_from_pixels
+    assert nl.ground_line_from_image is ground.ground_line_from_image
+    assert nl.T2_alley_ground is frames.T2_alley_ground
+    assert nl.SEED_CRITERION_DEG == naveval.SEED_CRITERION_DEG == 4.0
+    assert all(hasattr(nl, name) for name in nl.__all__)
+
+
 # -- every raise -------------------------------------------------------------------------------
 @pytest.mark.parametrize("call,field", [
     (lambda: nl.Line2D((0, 0), (0, 0)), "line.direction"),
@@ -525,6 +573,7 @@ def sim_pair(seed, yaw, off, **kw):
     return simcache.orchard_pair_full("example", seed, yaw_deg=yaw, offset_m=off, **kw)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("yaw_deg,offset_m,seed", SIM_POSES)
 def test_simulated_rows_ground_method_from_locate(yaw_deg, offset_m, seed):
     """Rows planted on straight lines (no jitter), so the alley's centre line is exact truth;
@@ -541,6 +590,7 @@ def test_simulated_rows_ground_method_from_locate(yaw_deg, offset_m, seed):
         assert abs(nav.spacing_m - 3.0) < 0.1
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("yaw_deg,offset_m,seed", SIM_POSES)
 def test_simulated_rows_image_method_deviation(yaw_deg, offset_m, seed):
     """The seed's measure: each image row line against the true row projected into the image
@@ -560,6 +610,7 @@ def test_simulated_rows_image_method_deviation(yaw_deg, offset_m, seed):
         assert dev <= SEED_MAX_DEVIATION_DEG, (side, dev)
 
 
+@pytest.mark.slow
 def test_simulated_weed_boxes_are_rejected_by_ransac():
     """A false detection on a weed in the alley (its box from the scene's own weed ellipsoid):
     located like a trunk, it pulls the least-squares rows; RANSAC rejects exactly it."""
@@ -615,6 +666,7 @@ def located_sequence():
     return seq, fixes
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("frame", [0, 1, 2])
 def test_irregular_rows_against_the_line_through_the_true_trunks(frame):
     """The default orchard plants trunks 4 cm (sd) off the row line: there the reference is the
@@ -699,6 +751,7 @@ def test_ground_from_pixels_round_trip_and_the_horizon():
     assert np.all(np.isnan(sky))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("yaw_deg,offset_m,seed", SIM_POSES[:2])
 def test_simulated_rows_mono_from_pixels(yaw_deg, offset_m, seed):
     """Bottom-midpoints put on the flat ground with the true mount, no stereo: the same

@@ -27,6 +27,7 @@ def _best_order(found, true):
     return e1 if np.median(e1) <= np.median(e2) else e2
 
 
+@pytest.mark.slow
 def test_chessboard_corners_found_where_projected():
     import cv2
 
@@ -43,6 +44,7 @@ def test_chessboard_corners_found_where_projected():
     assert np.median(medians) < SB_MEDIAN_PX, medians
 
 
+@pytest.mark.slow
 def test_charuco_partial_views_detected_at_true_corners():
     import cv2
 

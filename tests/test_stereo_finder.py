@@ -72,6 +72,7 @@ def _match(pair, res, fixes):
     return rows
 
 
+@pytest.mark.slow
 def test_finds_the_labelled_trunks_within_9m(results):
     """Found = a box whose LOCATED contact (locate_pair, status ok) is within 0.3 m."""
     found = wanted = 0
@@ -86,6 +87,7 @@ def test_finds_the_labelled_trunks_within_9m(results):
     assert found / wanted >= MIN_RECALL, f"found {found} of {wanted}"
 
 
+@pytest.mark.slow
 def test_precision_nothing_that_is_no_trunk(results):
     n = real = 0
     for pair, res, fixes in results:
@@ -95,6 +97,7 @@ def test_precision_nothing_that_is_no_trunk(results):
     assert n > 0 and real / n >= MIN_PRECISION, f"{n - real} of {n} found trunks are no trunk"
 
 
+@pytest.mark.slow
 def test_distance_error_of_the_found_trunks(results):
     errs = []
     for pair, res, fixes in results:
@@ -106,6 +109,7 @@ def test_distance_error_of_the_found_trunks(results):
     assert np.mean(errs) <= MAX_MEAN_DISTANCE_ERR, f"mean {100 * np.mean(errs):.2f} %"
 
 
+@pytest.mark.slow
 def test_boxes_are_in_the_original_image_at_the_contact(results):
     """The bottom row of each box is the true contact's row in the ORIGINAL image (its last
     pixel row: half a pixel above the contact), and a found box matches the label of a fully
@@ -129,6 +133,7 @@ def test_boxes_are_in_the_original_image_at_the_contact(results):
     assert np.median(du_frac) <= 0.1
 
 
+@pytest.mark.slow
 def test_found_trunks_have_trunk_geometry(results):
     cfg = StereoFinderConfig()
     for pair, res, fixes in results:
@@ -141,6 +146,7 @@ def test_found_trunks_have_trunk_geometry(results):
         assert [t.distance_m for t in res.trunks] == sorted(t.distance_m for t in res.trunks)
 
 
+@pytest.mark.slow
 def test_detector_interface_matches_find(results):
     pair, res, _ = results[0]
     det = load_detector("stereo", rig=pair.rig)
