@@ -531,6 +531,9 @@ def test_compatibility_names_are_the_moved_objects():
     (lambda: nl.deviation_deg(nl.Line2D((0, 0), (0, 1)), nl.Line2D((0, 0), (0, 1), "image")), "frame"),
     (lambda: nl.heading_offset(nl.Line2D((0, 0), (0, 1), "image")), "frame"),
     (lambda: nl.pool_frames([np.zeros((1, 2))], []), "poses"),
+    (lambda: rowsplit.split_rows([0.0, 1.0], "hough", frame="ground"), "classify"),
+    (lambda: rowsplit.split_rows([0.0, 1.0], "side", frame="image"), "classify"),
+    (lambda: nl.image_rows(nl.navline_ground(np.eye(2)), np.zeros((2, 3))), "uv_px"),
 ])
 def test_bad_arguments_raise_validation_errors(call, field):
     with pytest.raises(ValidationError) as e:
