@@ -1,5 +1,9 @@
 """stereoloc.navline: row lines, centre line, heading/offset, deviation angle.
 
+Also the modules navline is built of, through its re-exports (stereoloc.lines: Line2D and the
+fits; stereoloc.rowsplit: the row split; the ground helpers of stereoloc.ground and
+frames.T2_alley_ground); test_compatibility_names_are_the_moved_objects pins those names.
+
 Pure geometry first (points generated from known lines, exact expected values, planted
 outliers, rigid-motion properties, degenerate input), then simulator scenes located with
 stereoloc.localisation (the issue's "Done when")."""
