@@ -22,10 +22,7 @@ from calibsynth import rotation_error_deg
 from stereoloc.calibration import calibrate_stereo
 from stereoloc.corners import detect_corners_many, pair_corners
 
-FOCAL_TOL = 0.002
-PRINCIPAL_TOL_PX_AT_1280 = 1.5
-BASELINE_TOL = 0.002
-ROTATION_TOL_DEG = 0.05
+from tolerances import BASELINE_TOL, FOCAL_TOL, PRINCIPAL_TOL_PX_AT_1280, ROTATION_TOL_DEG
 N_VIEWS = 20
 #: corner accuracy the detector reaches on the renders (px RMS per coordinate)
 CORNER_RMS_PX = 0.1
@@ -86,6 +83,7 @@ def seed_full():
     return board, truth, views, pairs, planted
 
 
+@pytest.mark.slow
 def test_seed_board_corners_are_accurate(seed_full):
     board, truth, views, pairs, _ = seed_full
     assert sum(1 for p in pairs if len(p.ids) == board.n_corners) >= N_VIEWS - 1
@@ -93,6 +91,7 @@ def test_seed_board_corners_are_accurate(seed_full):
     assert np.sqrt(np.mean(e ** 2)) < CORNER_RMS_PX
 
 
+@pytest.mark.slow
 def test_seed_board_1280x720_recovers_rig_and_rejects_exactly_the_planted(seed_full):
     board, truth, views, pairs, planted = seed_full
     assert all(p.left.found and p.right.found for p in planted)
@@ -111,6 +110,7 @@ def test_seed_board_1280x720_recovers_rig_and_rejects_exactly_the_planted(seed_f
 
 
 # -- a 10x7-square board (9x6 inner corners) ----------------------------------------------
+@pytest.mark.slow
 def test_9x6_board_recovers_rig():
     board = simcache.board("chess9x6")
     truth = simcache.rig("example", (960, 540))
@@ -132,6 +132,7 @@ def test_9x6_board_recovers_rig():
 
 
 # -- ChArUco with the board partly out of frame -----------------------------------------------
+@pytest.mark.slow
 def test_charuco_partial_views_recover_rig():
     board = simcache.board("charuco8x6")
     truth = simcache.rig("example", (960, 540))

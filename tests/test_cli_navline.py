@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from test_navline import (HEADING_TOL_DEG, OFFSET_TOL_M, alley_to_ground, located_sequence, orchard_rows,
-                          pinhole_uv)
+from test_navline import alley_to_ground, located_sequence, orchard_rows, pinhole_uv
+from tolerances import HEADING_TOL_DEG, OFFSET_TOL_M
 
 COLUMNS = ["image", "det_id", "u_px", "v_px", "x_m", "z_m", "axis_x_m", "axis_z_m", "status"]
 
@@ -255,6 +255,7 @@ def test_cli_errors_are_one_line_exit_2(cli, scene, argv, needle):
 
 
 # -- end to end on the simulator: sequence -> locate -> navline --poses ------------------------
+@pytest.mark.slow
 def test_sequence_pooled_over_frames_end_to_end(cli, tmp_path):
     """Three located frames of the default orchard (test_navline.located_sequence)."""
     from stereoloc.io.simfiles import write_poses_csv

@@ -1,5 +1,9 @@
 """stereoloc.navline: row lines, centre line, heading/offset, deviation angle.
 
+Also the modules navline is built of, through its re-exports (stereoloc.lines: Line2D and the
+fits; stereoloc.rowsplit: the row split; the ground helpers of stereoloc.ground and
+frames.T2_alley_ground); test_compatibility_names_are_the_moved_objects pins those names.
+
 Pure geometry first (points generated from known lines, exact expected values, planted
 outliers, rigid-motion properties, degenerate input), then simulator scenes located with
 stereoloc.localisation (the issue's "Done when")."""
@@ -14,13 +18,13 @@ import numpy as np
 import pytest
 
 from stereoloc import navline as nl
+from stereoloc import rowsplit
 from stereoloc.errors import ValidationError
 from stereoloc.frames import T_alley_ground, invert_T, transform_points
 from stereoloc.io.jsonio import dumps
+from tolerances import HEADING_TOL_DEG, OFFSET_TOL_M
 
-#: Done-when tolerances of issue 8 (ground method on located trunks) and the seed's worst case.
-HEADING_TOL_DEG = 0.5
-OFFSET_TOL_M = 0.03
+#: The seed's worst row-line deviation.
 SEED_MAX_DEVIATION_DEG = 1.64
 #: Noise-free geometry must come out to rounding.
 EXACT = 1e-9
@@ -130,7 +134,7 @@ def test_kmeans_split_is_the_optimal_two_split():
     # the vectorised form used by the direction search agrees, row by row
     X = rng.normal(size=(30, 9))
     X[4] = 1.5
-    np.testing.assert_allclose(nl._best_split_sse_many(X), [nl._best_split(x)[0] for x in X], atol=1e-12)
+    np.testing.assert_allclose(rowsplit._best_split_sse_many(X), [rowsplit._best_split(x)[0] for x in X], atol=1e-12)
 
 
 def test_total_least_squares_against_an_optimiser():
@@ -295,7 +299,22 @@ def test_parallel_lines_with_known_spacing_against_an_optimiser():
     # free parallel fit: direction from the pooled centred scatter
     fa, fb = nl.fit_parallel_lines(a, b)
     assert nl.deviation_deg(fa, fb) == 0.0
-    assert abs(-nl.heading_offset(nl.bisector(fa, fb))[0] + 4.0) < 0.3 or True
+
+    def free_cost(x):
+        d = np.array([math.sin(x[0]), math.cos(x[0])])
+        n = np.array([d[1], -d[0]])
+        return float(np.sum((a @ n - x[1]) ** 2) + np.sum((b @ n - x[2]) ** 2))
+
+    th = math.atan2(fa.direction[0], fa.direction[1])
+    mine = free_cost([th, float(fa.normal @ fa.p), float(fb.normal @ fb.p)])
+    ref = minimize(free_cost, [th + 0.02, float(fa.normal @ fa.p) + 0.05,
+                               float(fb.normal @ fb.p) - 0.05], method="Nelder-Mead",
+                   options={"xatol": 1e-12, "fatol": 1e-14, "maxiter": 8000})
+    assert mine <= ref.fun + 1e-9
+    # the camera is turned 4 deg: this seed's fit says 3.847 deg (0.153 off); 20 points with
+    # 5 cm noise along 14 m give a direction sd of about 0.14 deg, and seeds 20-39 stayed
+    # within 0.24 deg
+    assert nl.heading_offset(nl.bisector(fa, fb))[0] == pytest.approx(4.0, abs=0.3)
     assert nl.fit_parallel_lines(a[:1], b[:1]) is None
 
 
@@ -449,6 +468,54 @@ def test_pooling_frames_gives_the_newest_frames_heading_and_offset():
     assert nl.pool_frames([], [])[0].shape == (0, 2)
 
 
+def test_pooled_navline_orders_frames_and_gives_each_frames_pose():
+    """navline_pooled on exact points of four frames handed over shuffled: the order keys put
+    them back, the fit is the newest frame's, and every frame's heading and offset is its pose."""
+    poses = [(-4.0, 0.25, 0.0), (-1.0, 0.15, 2.0), (3.0, 0.05, 4.0), (6.0, -0.1, 6.0)]
+    pts, T2s = [], []
+    for yaw, off, fwd in poses:
+        zA = fwd + np.array([2.5, 4.5])
+        pA = np.concatenate([np.stack([np.full(2, -1.5), zA], 1), np.stack([np.full(2, 1.5), zA + 0.8], 1)])
+        pts.append(alley_to_ground(pA, yaw, off, fwd))
+        T2s.append(nl.T2_alley_ground(yaw, off, fwd))
+    shuffled = [2, 0, 3, 1]
+    fit = nl.navline_pooled([pts[i] for i in shuffled], [T2s[i] for i in shuffled],
+                            order_keys=shuffled, parallel=True)
+    assert list(fit.order) == [1, 3, 0, 2]
+    assert fit.nav.status == "ok" and list(fit.n_points) == [4, 4, 4, 4]
+    assert fit.nav.heading_deg == pytest.approx(6.0, abs=EXACT)
+    assert fit.nav.offset_m == pytest.approx(-0.1, abs=EXACT)
+    np.testing.assert_allclose(fit.heading_deg, [p[0] for p in poses], atol=EXACT)
+    np.testing.assert_allclose(fit.offset_m, [p[1] for p in poses], atol=EXACT)
+    np.testing.assert_array_equal(fit.points_xz_m, nl.pool_frames(pts, T2s)[0])
+    with pytest.raises(ValueError):
+        fit.heading_deg[0] = 0.0
+    # no frames: no points, no centre line, nothing per frame
+    empty = nl.navline_pooled([], [])
+    assert empty.nav.status == "no_points" and len(empty.order) == 0 and len(empty.heading_deg) == 0
+    # one row only: no centre line, so every frame's heading and offset is NaN
+    one = nl.navline_pooled([p[:2] for p in pts], T2s)
+    assert one.nav.centre is None and np.all(np.isnan(one.heading_deg))
+    with pytest.raises(ValidationError) as e:
+        nl.navline_pooled(pts, T2s[:2])
+    assert e.value.field == "poses"
+
+
+def test_compatibility_names_are_the_moved_objects():
+    """stereoloc.navline still offers every name it had, as the very objects of their new homes."""
+    from stereoloc import frames, ground, lines, naveval
+
+    assert nl.Line2D is lines.Line2D and nl.fit_line is lines.fit_line
+    assert nl.fit_line_ransac is lines.fit_line_ransac and nl.bisector is lines.bisector
+    assert nl.classify_kmeans is rowsplit.classify_kmeans
+    assert nl.lateral_direction is rowsplit.lateral_direction
+    assert nl.ground_from_pixels is ground.ground_from_pixels
+    assert nl.ground_line_from_image is ground.ground_line_from_image
+    assert nl.T2_alley_ground is frames.T2_alley_ground
+    assert nl.SEED_CRITERION_DEG == naveval.SEED_CRITERION_DEG == 4.0
+    assert all(hasattr(nl, name) for name in nl.__all__)
+
+
 # -- every raise -------------------------------------------------------------------------------
 @pytest.mark.parametrize("call,field", [
     (lambda: nl.Line2D((0, 0), (0, 0)), "line.direction"),
@@ -468,6 +535,9 @@ def test_pooling_frames_gives_the_newest_frames_heading_and_offset():
     (lambda: nl.deviation_deg(nl.Line2D((0, 0), (0, 1)), nl.Line2D((0, 0), (0, 1), "image")), "frame"),
     (lambda: nl.heading_offset(nl.Line2D((0, 0), (0, 1), "image")), "frame"),
     (lambda: nl.pool_frames([np.zeros((1, 2))], []), "poses"),
+    (lambda: rowsplit.split_rows([0.0, 1.0], "hough", frame="ground"), "classify"),
+    (lambda: rowsplit.split_rows([0.0, 1.0], "side", frame="image"), "classify"),
+    (lambda: nl.image_rows(nl.navline_ground(np.eye(2)), np.zeros((2, 3))), "uv_px"),
 ])
 def test_bad_arguments_raise_validation_errors(call, field):
     with pytest.raises(ValidationError) as e:
@@ -510,6 +580,7 @@ def sim_pair(seed, yaw, off, **kw):
     return simcache.orchard_pair_full("example", seed, yaw_deg=yaw, offset_m=off, **kw)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("yaw_deg,offset_m,seed", SIM_POSES)
 def test_simulated_rows_ground_method_from_locate(yaw_deg, offset_m, seed):
     """Rows planted on straight lines (no jitter), so the alley's centre line is exact truth;
@@ -526,6 +597,7 @@ def test_simulated_rows_ground_method_from_locate(yaw_deg, offset_m, seed):
         assert abs(nav.spacing_m - 3.0) < 0.1
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("yaw_deg,offset_m,seed", SIM_POSES)
 def test_simulated_rows_image_method_deviation(yaw_deg, offset_m, seed):
     """The seed's measure: each image row line against the true row projected into the image
@@ -545,6 +617,7 @@ def test_simulated_rows_image_method_deviation(yaw_deg, offset_m, seed):
         assert dev <= SEED_MAX_DEVIATION_DEG, (side, dev)
 
 
+@pytest.mark.slow
 def test_simulated_weed_boxes_are_rejected_by_ransac():
     """A false detection on a weed in the alley (its box from the scene's own weed ellipsoid):
     located like a trunk, it pulls the least-squares rows; RANSAC rejects exactly it."""
@@ -600,6 +673,7 @@ def located_sequence():
     return seq, fixes
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("frame", [0, 1, 2])
 def test_irregular_rows_against_the_line_through_the_true_trunks(frame):
     """The default orchard plants trunks 4 cm (sd) off the row line: there the reference is the
@@ -684,6 +758,7 @@ def test_ground_from_pixels_round_trip_and_the_horizon():
     assert np.all(np.isnan(sky))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("yaw_deg,offset_m,seed", SIM_POSES[:2])
 def test_simulated_rows_mono_from_pixels(yaw_deg, offset_m, seed):
     """Bottom-midpoints put on the flat ground with the true mount, no stereo: the same
