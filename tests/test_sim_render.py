@@ -273,3 +273,30 @@ def test_bayer_mosaic_option():
     diff = np.abs(bay.left.astype(int) - base.left)
     assert 0.3 < diff.mean() < 8
     assert abs(bay.left.mean() - base.left.mean()) < 2.0        # demosaicing keeps the exposure
+
+
+#: SHA-256 (first 16 hex) of left, right, depth and object map of small default-look renders,
+#: recorded before sim/render.py was split into raycast / shading / sensor (issue 12): the split
+#: and the default Look must leave every byte as it was. Tied to this numpy / OpenCV build; a
+#: change that alters the images on purpose records new values and says why.
+RENDER_SHA = {
+    ("example", 0): "938ad754137f4c7e",
+    ("cheap", 3): "22f7b215c2169f9d",
+    ("example", 5): "7ef5bf421c35ad6a",
+}
+
+
+@pytest.mark.parametrize("rig_name,seed", list(RENDER_SHA))
+def test_default_look_renders_byte_identical(rig_name, seed):
+    import hashlib
+
+    kw = {("example", 0): {}, ("cheap", 3): dict(light="strong", supersample=2, blur=0.7, jpeg_quality=80),
+          ("example", 5): dict(light="low", bayer=True)}[(rig_name, seed)]
+    size = (320, 180) if rig_name == "example" else (320, 240)
+    rig = simcache.rig(rig_name, size)
+    pose = CameraPose(pitch_deg=2.0, roll_deg=-1.0, yaw_deg=3.0)
+    p = render_pair(rig, orchard_scene(OrchardParams(), seed=seed), pose, seed=seed, **kw)
+    h = hashlib.sha256()
+    for a in (p.left, p.right, p.depth_left, p.objects_left):
+        h.update(np.ascontiguousarray(a).tobytes())
+    assert h.hexdigest()[:16] == RENDER_SHA[(rig_name, seed)]
