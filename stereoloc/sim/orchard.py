@@ -107,8 +107,14 @@ def scene_prims(scene: Scene):
     trunk_prim = []
     for t in scene.trunks:
         trunk_prim.append(len(items))
-        items.append(dict(geom=rd.GEOM_CYL, mat=rd.MAT_BARK, c=(t.x_m, 0.0, t.z_m),
-                          s=(t.radius_m, t.top_m, t.radius_m), tint=t.tint, caster=True))
+        if t.is_cylinder:
+            items.append(dict(geom=rd.GEOM_CYL, mat=rd.MAT_BARK, c=(t.x_m, 0.0, t.z_m),
+                              s=(t.radius_m, t.top_m, t.radius_m), tint=t.tint, caster=True))
+        else:
+            b = t.radius_m if t.minor_radius_m is None else t.minor_radius_m
+            items.append(dict(geom=rd.GEOM_TRUNK, mat=rd.MAT_BARK, c=(t.x_m, 0.0, t.z_m),
+                              s=(t.radius_m, t.top_m, b), tint=t.tint, caster=True,
+                              ext=(t.lean_x, t.lean_z, t.taper_per_m, t.section_angle_rad)))
     for s in scene.stakes:
         items.append(dict(geom=rd.GEOM_CYL, mat=rd.MAT_WOOD, c=(s.x_m, 0.0, s.z_m),
                           s=(s.radius_m, s.top_m, s.radius_m), tint=s.tint, caster=True))
@@ -140,7 +146,7 @@ def _check_render_args(rig, light, supersample, blur, jpeg_quality):
 def render_pair(rig: StereoRig, scene: Scene, pose: CameraPose = CameraPose(), *, light: str = "moderate",
                 supersample: int = 1, noise: bool = True, blur: float = 0.0,
                 jpeg_quality: int | None = None, seed: int = 0, shadows: bool = True,
-                bayer: bool = False) -> RenderedPair:
+                bayer: bool = False, look=None) -> RenderedPair:
     """Render the left and right images of ``scene`` seen from ``pose`` with ``rig``.
 
     Parameters
@@ -156,16 +162,24 @@ def render_pair(rig: StereoRig, scene: Scene, pose: CameraPose = CameraPose(), *
     seed : seed of the sensor noise (the scene has its own seed)
     shadows : cast sun shadows (off only to study their effect)
     bayer : pass each image through an RGGB Bayer mosaic and bilinear demosaicing
+    look : a :class:`stereoloc.sim.look.Look` (default: the scene's, else the original look):
+        light, sensors, textures and lens; its defocus adds to ``blur``, its JPEG quality
+        applies when ``jpeg_quality`` is None. The pair's ``rig`` is the rig rendered with.
     """
+    from .look import DEFAULT_LOOK
+
     _check_render_args(rig, light, supersample, blur, jpeg_quality)
+    look = look if look is not None else (scene.look if scene.look is not None else DEFAULT_LOOK)
     ss = int(supersample)
-    lp = rd.LIGHTS[light]
-    rig = rig.replace(mount=pose.mount())
+    lp = look.light_preset(rd.LIGHTS[light])
+    rig = look.lens_rig(rig).replace(mount=pose.mount())
     T_alley_left = pose.T_alley_cam()
     T_alley_right = T_alley_left @ rig.T_left_right
     prims, trunk_prim = scene_prims(scene)
     tables = noise_tables(scene.texture_seed)
-    ctx = rd.shading_context(prims, lp, scene.sun_azimuth_deg, tables, row_x_m=scene.row_x_m, shadows=shadows)
+    sun_az = scene.sun_azimuth_deg if look.sun_azimuth_deg is None else look.sun_azimuth_deg
+    ctx = rd.shading_context(prims, lp, sun_az, tables, row_x_m=scene.row_x_m, shadows=shadows,
+                             style=look.texture_style)
     track = {trunk_prim[i]: min(t.height_m, LOWER_TRUNK_MAX_M) for i, t in enumerate(scene.trunks)}
     if ss == 1:
         rad_l, depth, obj, stats = rd.trace(rig.left, T_alley_left, prims, ss=1, shade=ctx, track=track)
@@ -175,10 +189,13 @@ def render_pair(rig: StereoRig, scene: Scene, pose: CameraPose = CameraPose(), *
     rad_r, _, _, _ = rd.trace(rig.right, T_alley_right, prims, ss=ss, shade=ctx)
     ss_seq = np.random.SeedSequence([int(seed), 0x5E45])
     rng_l, rng_r = (np.random.default_rng(s) for s in ss_seq.spawn(2))
-    left = rd.expose(rd.downsample(rad_l, ss), rig.left, rd.SENSOR_LEFT, lp, rng=rng_l, noise=noise,
-                     blur=blur, jpeg_quality=jpeg_quality, bayer=bayer)
-    right = rd.expose(rd.downsample(rad_r, ss), rig.right, rd.SENSOR_RIGHT, lp, rng=rng_r, noise=noise,
-                      blur=blur, jpeg_quality=jpeg_quality, bayer=bayer)
+    sensor_l, sensor_r = look.sensors()
+    kw = dict(noise=noise, blur=blur + look.defocus_px, bayer=bayer,
+              jpeg_quality=jpeg_quality if jpeg_quality is not None else look.jpeg_quality)
+    if look.motion_px > 0 or look.noise_scale != 1.0:
+        kw.update(motion_px=look.motion_px, motion_angle_deg=look.motion_angle_deg, noise_scale=look.noise_scale)
+    left = rd.expose(rd.downsample(rad_l, ss), rig.left, sensor_l, lp, rng=rng_l, **kw)
+    right = rd.expose(rd.downsample(rad_r, ss), rig.right, sensor_r, lp, rng=rng_r, **kw)
     truth = _truth(rig, scene, pose, prims, trunk_prim, stats, T_alley_left)
     return RenderedPair(left=left, right=right, depth_left=depth, truth=truth, rig=rig, pose=pose,
                         scene=scene, light=light, supersample=ss, seed=int(seed), objects_left=obj)
@@ -192,8 +209,13 @@ def _truth(rig, scene, pose, prims, trunk_prim, stats, T_alley_left):
     if n == 0:
         return ()
     ax_alley = np.array([[t.x_m, 0.0, t.z_m] for t in scene.trunks])
-    r = np.array([t.radius_m for t in scene.trunks])
     ax_g = transform_points(T_ground_alley, ax_alley)
+    # the section's radius on the line from the camera's foot point to the axis (a circle's
+    # radius; an ellipse's radius in that direction): the front contact is exact for both
+    foot_alley = pose.T_alley_ground()[:3, 3]
+    toward = ax_alley[:, [0, 2]] - foot_alley[[0, 2]]
+    toward /= np.linalg.norm(toward, axis=1, keepdims=True)
+    r = np.array([t.radius_towards(*toward[i]) for i, t in enumerate(scene.trunks)])
     con_xz = contact_from_axis(ax_g[:, [0, 2]], r)
     con_g = np.stack([con_xz[:, 0], np.zeros(n), con_xz[:, 1]], 1)
     con_cam = transform_points(T_left_ground, con_g)
@@ -225,7 +247,7 @@ def _truth(rig, scene, pose, prims, trunk_prim, stats, T_alley_left):
         labelled = bool(contact_visible[i] and box is not None and vf >= LABEL_MIN_VISIBLE
                         and box.height_px >= LABEL_MIN_BOX_PX and distance <= LABEL_MAX_DISTANCE_M)
         out.append(TrunkTruth(id=t.id, row=t.row, axis_x_m=float(ax_g[i, 0]), axis_z_m=float(ax_g[i, 2]),
-                              radius_m=t.radius_m, x_m=float(con_xz[i, 0]), z_m=float(con_xz[i, 1]),
+                              radius_m=float(r[i]), x_m=float(con_xz[i, 0]), z_m=float(con_xz[i, 1]),
                               X_m=float(con_cam[i, 0]), Y_m=float(con_cam[i, 1]), Z_m=float(con_cam[i, 2]),
                               distance_m=distance, box=box, visible_fraction=float(vf), truncated=trunc,
                               labelled=labelled, contact_visible=bool(contact_visible[i])))

@@ -25,13 +25,13 @@ import numpy as np
 
 from ..errors import ValidationError
 
-__all__ = ["GEOM_CYL", "GEOM_ELL", "GEOM_RECT", "MAT_BARK", "MAT_WOOD", "MAT_LEAF", "MAT_WEED", "MAT_STONE",
+__all__ = ["GEOM_CYL", "GEOM_ELL", "GEOM_RECT", "GEOM_TRUNK", "MAT_BARK", "MAT_WOOD", "MAT_LEAF", "MAT_WEED", "MAT_STONE",
            "MAT_BOARD", "MAT_WALL", "GROUND", "Prims", "TraceStats", "trace", "pixel_grid", "normalised_grid"]
 
 F32 = np.float32
 
-# geometry kinds
-GEOM_CYL, GEOM_ELL, GEOM_RECT = 0, 1, 2
+# geometry kinds (GEOM_TRUNK: a tapered, leaning cylinder of elliptic section, see _trunk_quadric)
+GEOM_CYL, GEOM_ELL, GEOM_RECT, GEOM_TRUNK = 0, 1, 2, 3
 # materials
 MAT_BARK, MAT_WOOD, MAT_LEAF, MAT_WEED, MAT_STONE, MAT_BOARD, MAT_WALL = range(7)
 #: object code of the ground plane in id maps; -1 is "nothing" (background)
@@ -111,6 +111,11 @@ class Prims:
     s : (P, 3) semi-axes (cylinder: (r, top_m, r)); tint : (P, 3); caster : (P,) bool.
     Rectangles: ``R`` (P, 3, 3) board -> alley rotation, ``c`` the board origin, ``s`` =
     (x0, x1, y0, y1) extents in board coordinates packed in ``ext`` (P, 4).
+    Trunks (GEOM_TRUNK): ``c`` the axis on the ground, ``s`` = (a, top, b) the semi-axes of the
+    base section and the height, ``ext`` = (lean_x, lean_z, taper_per_m, angle_rad): the axis
+    moves by (lean_x, lean_z) per metre of height, the semi-axes shrink by ``taper_per_m`` of
+    their base value per metre, and the section's ``a`` axis points along (cos, sin) of the
+    angle in the (x, z) plane.
     """
 
     geom: np.ndarray
@@ -138,6 +143,14 @@ class Prims:
                 hi[i] = (c[0] + s[0], 0.0, c[2] + s[2])
             elif self.geom[i] == GEOM_ELL:
                 lo[i], hi[i] = c - s, c + s
+            elif self.geom[i] == GEOM_TRUNK:
+                a, top, b = s
+                lx, lz, _, ang = self.ext[i]
+                ca, sa = np.cos(ang), np.sin(ang)
+                ex, ez = np.hypot(a * ca, b * sa), np.hypot(a * sa, b * ca)
+                tx, tz = c[0] + lx * top, c[2] + lz * top
+                lo[i] = (min(c[0], tx) - ex, -top, min(c[2], tz) - ez)
+                hi[i] = (max(c[0], tx) + ex, 0.0, max(c[2], tz) + ez)
             else:
                 x0, x1, y0, y1 = self.ext[i]
                 corners = np.array([[x0, y0, 0], [x1, y0, 0], [x0, y1, 0], [x1, y1, 0]], float)
@@ -252,10 +265,86 @@ def _hit_rect(o, dx, dy, dz, c, R, ext):
     return np.where(ok, t, np.inf)
 
 
+def _trunk_quadric(ox, oy, oz, dx, dy, dz, c, s, ext):
+    """Coefficients of F(o + t d) = qa t^2 + qb t + qc for a GEOM_TRUNK (``ox..dz`` scalars or
+    arrays), and the base semi-axis term a(t) = A0 + A1 t.
+
+    At height h = -y the section is the ellipse q1^2 + (q2 / e)^2 = a(h)^2 about the leaning
+    axis, with a(h) = a0 (1 - k h), e = b0 / a0, and (q1, q2) the point's offset from the axis
+    rotated into the section's axes. Every term is linear in t, so F is a quadratic.
+    """
+    a0, _, b0 = s
+    lx, lz, k, ang = ext
+    ca, sa = np.cos(ang), np.sin(ang)
+    e2 = (b0 / a0) ** 2
+    # offset from the axis: x - (cx + lx h) with h = -y
+    px, vx = ox - c[0] + lx * oy, dx + lx * dy
+    pz, vz = oz - c[2] + lz * oy, dz + lz * dy
+    P1, V1 = ca * px + sa * pz, ca * vx + sa * vz
+    P2, V2 = -sa * px + ca * pz, -sa * vx + ca * vz
+    A0, A1 = a0 * (1.0 + k * oy), a0 * k * dy
+    qa = V1 * V1 + V2 * V2 / e2 - A1 * A1
+    qb = 2.0 * (P1 * V1 + P2 * V2 / e2 - A0 * A1)
+    qc = P1 * P1 + P2 * P2 / e2 - A0 * A0
+    return qa, qb, qc, A0, A1
+
+
+def _trunk_roots(ox, oy, oz, dx, dy, dz, c, s, ext, t_min):
+    """Both crossings (t0 <= t1) of the rays with the trunk's side between the ground and its
+    top, on the real (a > 0) nappe; ``inf`` where there is none."""
+    qa, qb, qc, A0, A1 = _trunk_quadric(ox, oy, oz, dx, dy, dz, c, s, ext)
+    top = s[1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        disc = qb * qb - 4.0 * qa * qc
+        sq = np.sqrt(np.maximum(disc, 0.0))
+        # the numerically stable pair of roots
+        qq = -0.5 * (qb + np.copysign(sq, qb))
+        r0 = qq / qa
+        r1 = qc / qq
+        lin = np.abs(qa) < 1e-12
+        r0 = np.where(lin, -qc / qb, r0)
+        r1 = np.where(lin, np.inf, r1)
+    out = []
+    for r in (r0, r1):
+        y = oy + r * dy
+        with np.errstate(invalid="ignore"):
+            ok = (disc >= 0) & np.isfinite(r) & (r > t_min) & (y <= 0.0) & (y >= -top) & (A0 + A1 * r > 0)
+        out.append(np.where(ok, r, np.inf))
+    return np.minimum(out[0], out[1]), np.where(np.isfinite(out[0]) & np.isfinite(out[1]),
+                                                np.maximum(out[0], out[1]), np.inf)
+
+
+def _hit_trunk(o, dx, dy, dz, c, s, ext):
+    _, _, qc, _, _ = _trunk_quadric(o[0], o[1], o[2], 0.0, 0.0, 0.0, c, s, ext)
+    if qc <= 0 and -s[1] <= o[1] <= 0:
+        return None                   # the camera inside the trunk sees nothing of it
+    t0, _ = _trunk_roots(o[0], o[1], o[2], dx, dy, dz, c, s, ext, 0.0)
+    return t0
+
+
+def trunk_normals(P, c, s, ext):
+    """Outward unit normals (N, 3) of GEOM_TRUNK points ``P`` (N, 3) (gradient of F)."""
+    a0, _, b0 = s
+    lx, lz, k, ang = ext
+    ca, sa = np.cos(ang), np.sin(ang)
+    e2 = (b0 / a0) ** 2
+    px = P[:, 0] - c[0] + lx * P[:, 1]
+    pz = P[:, 2] - c[2] + lz * P[:, 1]
+    q1, q2 = ca * px + sa * pz, -sa * px + ca * pz
+    fx = 2 * q1 * ca - 2 * q2 * sa / e2
+    fz = 2 * q1 * sa + 2 * q2 * ca / e2
+    a = a0 * (1.0 + k * P[:, 1])
+    fy = fx * lx + fz * lz - 2.0 * a * a0 * k
+    n = np.stack([fx, fy, fz], 1)
+    return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
 def _hit_prim(prims, j, o, dx, dy, dz):
     g = prims.geom[j]
     if g == GEOM_CYL:
         return _hit_cyl(o, dx, dy, dz, prims.c[j], prims.s[j])
+    if g == GEOM_TRUNK:
+        return _hit_trunk(o, dx, dy, dz, prims.c[j], prims.s[j], prims.ext[j])
     if g == GEOM_ELL:
         return _hit_ell(o, dx, dy, dz, prims.c[j], prims.s[j])
     return _hit_rect(o, dx, dy, dz, prims.c[j], prims.R[j], prims.ext[j])
@@ -282,6 +371,11 @@ def _shadow_cyl(P, L, c, s):
     yin = P[:, 1] + np.maximum(t0, 0) * L[1]
     hit &= yin >= -top - 1e-9
     return hit, None
+
+
+def _shadow_trunk(P, L, c, s, ext):
+    t0, _ = _trunk_roots(P[:, 0], P[:, 1], P[:, 2], L[0], L[1], L[2], c, s, ext, 1e-4)
+    return np.isfinite(t0), None
 
 
 def _shadow_ell(P, L, c, s):

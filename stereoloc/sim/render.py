@@ -13,8 +13,8 @@ from functools import partial
 import numpy as np
 
 from . import raycast
-from .raycast import (BAND_RAYS, BLOCK_COLS, GEOM_CYL, GEOM_ELL, GEOM_RECT, GROUND, MAT_BARK,  # noqa: F401
-                      MAT_BOARD, MAT_LEAF, MAT_STONE, MAT_WALL, MAT_WEED, MAT_WOOD, NEAR_M, Prims,
+from .raycast import (BAND_RAYS, BLOCK_COLS, GEOM_CYL, GEOM_ELL, GEOM_RECT, GEOM_TRUNK, GROUND,  # noqa: F401
+                      MAT_BARK, MAT_BOARD, MAT_LEAF, MAT_STONE, MAT_WALL, MAT_WEED, MAT_WOOD, NEAR_M, Prims,
                       TraceStats, _hit_prim, normalised_grid, pixel_grid)
 from .sensor import SENSOR_LEFT, SENSOR_RIGHT, SensorModel, downsample, expose  # noqa: F401
 from .shading import LIGHTS, LightPreset, shade, shading_context, sun_direction  # noqa: F401

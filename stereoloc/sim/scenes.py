@@ -170,7 +170,14 @@ class OrchardParams:
 
 @dataclass(frozen=True)
 class Trunk:
-    """A vertical trunk (finite cylinder on the ground), alley frame."""
+    """A trunk standing on the ground, alley frame: a vertical cylinder by default; with a
+    look's trunk shapes it tapers, leans and has an elliptic section.
+
+    ``radius_m`` is the semi-axis of the section at the ground along the direction
+    ``section_angle_rad`` (in the alley's (x, z) plane, from +x towards +z); ``minor_radius_m``
+    the other semi-axis (None: circular). The axis moves by ``lean_x, lean_z`` metres per metre
+    of height; the section shrinks by ``taper_per_m`` of its base size per metre of height.
+    """
 
     id: int
     row: str                 # "left" | "right"
@@ -180,6 +187,29 @@ class Trunk:
     height_m: float          # clear trunk height (ground to the canopy's underside)
     top_m: float             # the cylinder's top (inside the canopy)
     tint: tuple[float, float, float]
+    minor_radius_m: float | None = None
+    section_angle_rad: float = 0.0
+    lean_x: float = 0.0
+    lean_z: float = 0.0
+    taper_per_m: float = 0.0
+
+    @property
+    def is_cylinder(self) -> bool:
+        return (self.minor_radius_m is None and self.lean_x == 0.0 and self.lean_z == 0.0
+                and self.taper_per_m == 0.0)
+
+    def axis_at(self, height_m: float) -> tuple[float, float]:
+        """The axis's (x, z) in the alley frame at ``height_m`` above the ground."""
+        return (self.x_m + self.lean_x * height_m, self.z_m + self.lean_z * height_m)
+
+    def radius_towards(self, dir_x: float, dir_z: float) -> float:
+        """Distance from the axis to the surface at the ground along the unit direction
+        ``(dir_x, dir_z)`` (alley frame)."""
+        if self.minor_radius_m is None:
+            return self.radius_m
+        c, s = np.cos(self.section_angle_rad), np.sin(self.section_angle_rad)
+        l1, l2 = c * dir_x + s * dir_z, -s * dir_x + c * dir_z
+        return float(1.0 / np.hypot(l1 / self.radius_m, l2 / self.minor_radius_m))
 
 
 @dataclass(frozen=True)
@@ -218,6 +248,7 @@ class Scene:
     stakes: tuple[Stake, ...]
     texture_seed: int
     sun_azimuth_deg: float   # sun direction about the down axis, 0 = along +z of the alley
+    look: object = None      # the Look the scene was made with (None: the default look)
 
     @property
     def row_x_m(self) -> tuple[float, float]:
@@ -231,10 +262,13 @@ def _tint(rng, spread):
     return tuple(float(v) for v in g * c)
 
 
-def orchard_scene(params: OrchardParams | None = None, *, seed: int) -> Scene:
+def orchard_scene(params: OrchardParams | None = None, *, seed: int, look=None) -> Scene:
     """Generate an orchard with two rows along the alley frame's z axis.
 
-    Deterministic: the same ``params`` and ``seed`` give the same scene.
+    Deterministic: the same ``params``, ``seed`` and ``look`` give the same scene. ``look``
+    (:class:`stereoloc.sim.look.Look`) shapes the trunks (taper, lean, elliptic section) from
+    a stream of its own, so the layout is the same as without it; its density changes apply
+    through ``look.orchard_params(params)`` (pass those params).
     """
     params = params or OrchardParams()
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x0C4A]))
@@ -293,7 +327,38 @@ def orchard_scene(params: OrchardParams | None = None, *, seed: int) -> Scene:
             clutter.append(Ellipsoid("weed", (float(t.x_m + rr * np.cos(a)), float(-0.6 * sy),
                                               float(t.z_m + rr * np.sin(a))),
                                      (float(sx), float(sy), float(sz)), _tint(rng_b, 0.3)))
+    texture_seed = int(rng.integers(0, 2**31 - 1))
+    sun_az = float(rng.uniform(-180.0, 180.0))
+    if look is not None and look.shaped_trunks:
+        trunks, canopies = _shape_trunks(trunks, canopies, params, look, seed)
+    if look is not None and look.sun_azimuth_deg is not None:
+        sun_az = float(look.sun_azimuth_deg)
     return Scene(params=params, seed=int(seed), trunks=tuple(trunks), canopies=tuple(canopies),
-                 clutter=tuple(clutter), stakes=tuple(stakes),
-                 texture_seed=int(rng.integers(0, 2**31 - 1)),
-                 sun_azimuth_deg=float(rng.uniform(-180.0, 180.0)))
+                 clutter=tuple(clutter), stakes=tuple(stakes), texture_seed=texture_seed,
+                 sun_azimuth_deg=sun_az, look=look)
+
+
+def _shape_trunks(trunks, canopies, params, look, seed):
+    """Taper, lean and elliptic sections for every trunk (its own random stream); each canopy
+    moves with its trunk's top."""
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x7A9E]))
+    out_t, out_c = [], []
+    for i, t in enumerate(trunks):
+        taper = float(rng.uniform(*look.taper_per_m))
+        # never thinner than a third of the base at the top (keeps the cone's apex far above)
+        taper = min(taper, 0.66 / max(t.top_m, 1e-6))
+        lean = np.radians(rng.uniform(0.0, look.lean_deg))
+        az = rng.uniform(0.0, 2 * np.pi)
+        ell = float(rng.uniform(*look.ellipticity))
+        ang = float(rng.uniform(0.0, np.pi))
+        t2 = dataclasses.replace(t, minor_radius_m=None if ell == 1.0 else float(t.radius_m * ell),
+                                 section_angle_rad=ang if ell != 1.0 else 0.0,
+                                 lean_x=float(np.tan(lean) * np.cos(az)), lean_z=float(np.tan(lean) * np.sin(az)),
+                                 taper_per_m=taper)
+        out_t.append(t2)
+        if params.canopy:
+            c = canopies[i]
+            h = -c.center_m[1]
+            x, z = t2.axis_at(h)
+            out_c.append(dataclasses.replace(c, center_m=(float(x), c.center_m[1], float(z))))
+    return out_t, (out_c if params.canopy else list(canopies))

@@ -12,7 +12,7 @@ import numpy as np
 
 from .raycast import normalised_grid
 
-__all__ = ["SensorModel", "SENSOR_LEFT", "SENSOR_RIGHT", "downsample", "expose"]
+__all__ = ["SensorModel", "SENSOR_LEFT", "SENSOR_RIGHT", "downsample", "expose", "motion_kernel"]
 
 F32 = np.float32
 
@@ -41,6 +41,23 @@ def downsample(radiance: np.ndarray, ss: int) -> np.ndarray:
     return radiance.reshape(Hs // ss, ss, Ws // ss, ss, 3).mean(axis=(1, 3), dtype=np.float32)
 
 
+def motion_kernel(length_px: float, angle_deg: float) -> np.ndarray:
+    """Normalised line kernel (k, k) float32 of a straight motion ``length_px`` long."""
+    import cv2
+
+    k = int(np.ceil(length_px)) | 1
+    k = max(k, 3)
+    ker = np.zeros((k * 8, k * 8), np.float32)
+    c = (k * 8 - 1) / 2.0
+    a = np.radians(angle_deg)
+    h = 4.0 * length_px
+    p0 = (int(round((c - h * np.cos(a)) * 16)), int(round((c - h * np.sin(a)) * 16)))
+    p1 = (int(round((c + h * np.cos(a)) * 16)), int(round((c + h * np.sin(a)) * 16)))
+    cv2.line(ker, p0, p1, 1.0, thickness=1, lineType=cv2.LINE_AA, shift=4)
+    ker = cv2.resize(ker, (k, k), interpolation=cv2.INTER_AREA)
+    return ker / ker.sum()
+
+
 def _bayer_round_trip(sig: np.ndarray) -> np.ndarray:
     """Keep one colour per photosite (RGGB mosaic), then demosaic bilinearly as a camera's
     ISP does: colour fringes at edges and a little loss of resolution."""
@@ -59,16 +76,21 @@ def _bayer_round_trip(sig: np.ndarray) -> np.ndarray:
 
 def expose(radiance: np.ndarray, cam, sensor: SensorModel, light: LightPreset, *, rng, noise: bool,
            blur: float = 0.0, jpeg_quality: int | None = None, exposure_scale: float = 1.0,
-           bayer: bool = False) -> np.ndarray:
+           bayer: bool = False, motion_px: float = 0.0, motion_angle_deg: float = 0.0,
+           noise_scale: float = 1.0) -> np.ndarray:
     """Linear RGB radiance (H, W, 3) -> 8-bit BGR image as the camera delivers it.
 
-    Order: lens blur, vignetting, exposure and white balance, shot + read noise, black offset,
-    clipping, optional Bayer mosaic + demosaicing, gamma, dithered 8-bit quantisation, JPEG."""
+    Order: lens blur (Gaussian, sigma ``blur`` px), motion blur (a line ``motion_px`` long at
+    ``motion_angle_deg`` from the image rows), vignetting, exposure and white balance, shot +
+    read noise (standard deviations times ``noise_scale``), black offset, clipping, optional
+    Bayer mosaic + demosaicing, gamma, dithered 8-bit quantisation, JPEG."""
     import cv2
 
     img = radiance.astype(F32, copy=True)
     if blur > 0:
         img = cv2.GaussianBlur(img, (0, 0), sigmaX=float(blur), borderType=cv2.BORDER_REPLICATE)
+    if motion_px > 0:
+        img = cv2.filter2D(img, -1, motion_kernel(motion_px, motion_angle_deg), borderType=cv2.BORDER_REPLICATE)
     xy = normalised_grid(cam, 1)
     r2 = xy[..., 0] ** 2 + xy[..., 1] ** 2
     r2 = r2 / r2.max()
@@ -77,6 +99,8 @@ def expose(radiance: np.ndarray, cam, sensor: SensorModel, light: LightPreset, *
     sig = img * gain
     if noise:
         var = np.maximum(sig, 0) * F32(light.shot_noise) + F32(light.read_noise ** 2)
+        if noise_scale != 1.0:
+            var = var * F32(noise_scale ** 2)
         sig = sig + np.sqrt(var) * rng.standard_normal(sig.shape, dtype=F32)
     sig = sig + F32(sensor.offset)
     sig = np.clip(sig, 0.0, 1.0)

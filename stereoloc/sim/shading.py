@@ -13,8 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import textures as tx
-from .raycast import (GEOM_CYL, GEOM_ELL, GROUND, MAT_BARK, MAT_BOARD, MAT_LEAF, MAT_STONE, MAT_WALL,
-                      MAT_WEED, MAT_WOOD, Prims, _shadow_cyl, _shadow_ell)
+from .raycast import (GEOM_CYL, GEOM_ELL, GEOM_TRUNK, GROUND, MAT_BARK, MAT_BOARD, MAT_LEAF, MAT_STONE, MAT_WALL,
+                      MAT_WEED, MAT_WOOD, Prims, _shadow_cyl, _shadow_ell, _shadow_trunk,
+                      trunk_normals)
 
 __all__ = ["LightPreset", "LIGHTS", "sun_direction", "shading_context", "shade"]
 
@@ -84,6 +85,9 @@ def _shadow_factor(ctx, prims, P, n, own):
         if prims.geom[j] == GEOM_CYL:
             hit, _ = _shadow_cyl(Po[idx], L, prims.c[j], prims.s[j])
             vis[idx[hit]] = 0.0
+        elif prims.geom[j] == GEOM_TRUNK:
+            hit, _ = _shadow_trunk(Po[idx], L, prims.c[j], prims.s[j], prims.ext[j])
+            vis[idx[hit]] = 0.0
         else:
             hit, entry = _shadow_ell(Po[idx], L, prims.c[j], prims.s[j])
             if hit.any():
@@ -121,7 +125,9 @@ def _ground_ambient(ctx, prims, P):
 
 
 def shading_context(prims: Prims, light: LightPreset, sun_azimuth_deg: float, tables, *,
-                    row_x_m=(-1.5, 1.5), shadows: bool = True, ground_kind: str = "orchard"):
+                    row_x_m=(-1.5, 1.5), shadows: bool = True, ground_kind: str = "orchard", style=None):
+    """The shading context of one render: sun direction, shadow casters and their culling boxes,
+    ambient occluders, noise tables; ``style`` (a Look, None = the default) for the textures."""
     L = sun_direction(light, sun_azimuth_deg)
     casters = np.nonzero(prims.caster)[0] if shadows else np.zeros(0, int)
     qbox = np.zeros((len(casters), 4))
@@ -139,7 +145,8 @@ def shading_context(prims: Prims, light: LightPreset, sun_azimuth_deg: float, ta
     obox = np.array([(prims.lo[j, 0] - AO_RADIUS_M, prims.hi[j, 0] + AO_RADIUS_M,
                       prims.lo[j, 2] - AO_RADIUS_M, prims.hi[j, 2] + AO_RADIUS_M) for j in occ]).reshape(-1, 4)
     return {"sun": L, "light": light, "casters": casters, "qbox": qbox, "tables": tables, "occ": occ, "obox": obox,
-            "row_x_m": row_x_m, "ground_kind": ground_kind}
+            "row_x_m": row_x_m, "ground_kind": ground_kind, "style": style,
+            "bark_roughness": 0.0 if style is None else float(style.bark_roughness)}
 
 
 def shade(ctx, prims, o, dx, dy, dz, tb, ob, cam, ss):
@@ -185,7 +192,8 @@ def shade(ctx, prims, o, dx, dy, dz, tb, ob, cam, ss):
             cosi = np.maximum(np.abs(Dm[:, 1]), 0.05)
             fp = (th[sl] * pix_rad / cosi).astype(F32)
             if ctx["ground_kind"] == "orchard":
-                alb[sl] = tx.ground_albedo(Pm[:, 0], Pm[:, 2], tables, fp, row_x_m=ctx["row_x_m"])
+                alb[sl] = tx.ground_albedo(Pm[:, 0], Pm[:, 2], tables, fp, row_x_m=ctx["row_x_m"],
+                                           style=ctx.get("style"))
             else:
                 alb[sl] = tx.plain_albedo(Pm[:, 0], Pm[:, 2], tables, fp, np.array((0.9, 0.85, 0.8), F32))
             continue
@@ -197,22 +205,30 @@ def shade(ctx, prims, o, dx, dy, dz, tb, ob, cam, ss):
             nn = np.stack([(Pm[:, 0] - c[:, 0]) / s[:, 0], np.zeros(len(Pm)), (Pm[:, 2] - c[:, 2]) / s[:, 0]], 1)
         elif geom == GEOM_ELL:
             nn = (Pm - c) / (s * s)
+        elif geom == GEOM_TRUNK:
+            nn = np.zeros_like(Pm)
+            for jj in np.unique(j):
+                m = j == jj
+                nn[m] = trunk_normals(Pm[m], prims.c[jj], prims.s[jj], prims.ext[jj])
         else:
             nn = prims.R[j][:, :, 2].copy()
             flip = np.einsum("ij,ij->i", nn, Dm) > 0
             nn[flip] *= -1
         nn /= np.linalg.norm(nn, axis=1, keepdims=True)
+        rough = ctx.get("bark_roughness", 0.0)
+        if mat == MAT_BARK and rough > 0:
+            nn = _roughen(nn, Pm, tables, rough)
         n[sl] = nn
         cosi = np.maximum(np.abs(np.einsum("ij,ij->i", nn, Dm)), 0.1)
         fp = (th[sl] * pix_rad / cosi).astype(F32)
         tint = prims.tint[j].astype(F32)
         x, y, z = Pm[:, 0], Pm[:, 1], Pm[:, 2]
         if mat == MAT_BARK:
-            alb[sl] = tx.bark_albedo(x, y, z, tables, fp, tint)
+            alb[sl] = tx.bark_albedo(x, y, z, tables, fp, tint, style=ctx.get("style"))
         elif mat == MAT_WOOD:
             alb[sl] = tx.wood_albedo(x, y, z, tables, fp, tint)
         elif mat == MAT_LEAF:
-            alb[sl] = tx.leaf_albedo(x, y, z, tables, fp, tint)
+            alb[sl] = tx.leaf_albedo(x, y, z, tables, fp, tint, style=ctx.get("style"))
         elif mat == MAT_WEED:
             alb[sl] = tx.weed_albedo(x, y, z, tables, fp, tint)
         elif mat == MAT_STONE:
@@ -238,6 +254,17 @@ def shade(ctx, prims, o, dx, dy, dz, tb, ob, cam, ss):
     rad = rad * haze + (F32(1) - haze) * (sky_rgb.astype(F32) * F32(0.8))
     res[hit] = rad
     return res.reshape(shape + (3,))
+
+
+def _roughen(n, P, tables, amount):
+    """Bark relief as a normal perturbation (the silhouette stays the exact surface, so the
+    truth does not move): three noise fields tilt the normal by up to ~``amount`` rad."""
+    P = P.astype(F32)
+    g = np.stack([tx.fbm3(P[:, 0], P[:, 1], P[:, 2], tables, wavelength_m=0.03, octaves=2,
+                          stretch=(1.0, 4.0, 1.0), first=k) for k in (1, 4, 7)], 1).astype(float)
+    g -= np.einsum("ij,ij->i", g, n)[:, None] * n
+    out = n + amount * g
+    return out / np.linalg.norm(out, axis=1, keepdims=True)
 
 
 def _board_albedo(ctx, prims, j, P, D, t, dx, dy, dz, flat_idx, shape):

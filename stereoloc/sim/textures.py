@@ -152,65 +152,96 @@ def _mix(c0, c1, t):
     return c0 + (c1 - c0) * t[..., None]
 
 
-def ground_albedo(x, z, tables: NoiseTables, footprint_m, *, row_x_m: tuple[float, float]):
+def ground_albedo(x, z, tables: NoiseTables, footprint_m, *, row_x_m: tuple[float, float], style=None):
     """Soil and grass albedo (N, 3) at ground points ``(x, z)`` of the alley frame.
 
     Near the rows (the herbicide strips, ~0.5 m either side of a row line) the ground is mostly
     bare soil; the alley between them is mostly grass, in patches. Texture at several scales:
-    metre-size colour patches, decimetre clods and tufts, millimetre grain.
+    metre-size colour patches, decimetre clods and tufts, millimetre grain. ``style`` (a
+    :class:`stereoloc.sim.look.Look`, None = the default look) scales the patterns
+    (``ground_scale``), shifts the grass cover (``grass_cover``) and tints soil and grass.
     """
     x = x.astype(F32)
     z = z.astype(F32)
+    sc = 1.0 if style is None else float(style.ground_scale)
+    cover_shift = 0.0 if style is None else float(style.grass_cover)
     # distance to the nearest row line -> how grassy the ground is allowed to be
     d_row = np.minimum(np.abs(x - F32(row_x_m[0])), np.abs(x - F32(row_x_m[1])))
     grass_bias = _smoothstep(0.35, 0.9, d_row) * F32(0.9) - F32(0.45)
-    patches = fbm2(x, z, tables, wavelength_m=1.6, octaves=3, footprint_m=footprint_m, first=0)
+    if cover_shift != 0.0:
+        grass_bias = grass_bias + F32(cover_shift)
+    patches = fbm2(x, z, tables, wavelength_m=1.6 * sc, octaves=3, footprint_m=footprint_m, first=0)
     cover = _smoothstep(-0.15, 0.25, patches * F32(0.6) + grass_bias)
 
-    soil_n = fbm2(x, z, tables, wavelength_m=0.5, octaves=7, gain=0.6, footprint_m=footprint_m, first=3)
+    soil_n = fbm2(x, z, tables, wavelength_m=0.5 * sc, octaves=7, gain=0.6, footprint_m=footprint_m, first=3)
     soil = _mix((0.16, 0.11, 0.075), (0.30, 0.22, 0.15), _smoothstep(-0.9, 0.9, soil_n))
     # pebbles / dry clods: bright specks where the fine noise peaks
-    specks = _smoothstep(0.45, 0.75, fbm2(x, z, tables, wavelength_m=0.04, octaves=2,
+    specks = _smoothstep(0.45, 0.75, fbm2(x, z, tables, wavelength_m=0.04 * sc, octaves=2,
                                           footprint_m=footprint_m, first=10))
     soil = _mix(soil, (0.38, 0.33, 0.27), specks * F32(0.7))
+    if style is not None and tuple(style.soil_colour) != (1.0, 1.0, 1.0):
+        soil = soil * np.asarray(style.soil_colour, F32)
 
     # grass: blades give strong fine-scale contrast, elongated along the alley (mowing)
-    blades = fbm2(x * F32(1.0), z * F32(0.45), tables, wavelength_m=0.05, octaves=3, gain=0.55,
+    blades = fbm2(x * F32(1.0), z * F32(0.45), tables, wavelength_m=0.05 * sc, octaves=3, gain=0.55,
                   footprint_m=footprint_m, first=12)
-    tone = fbm2(x, z, tables, wavelength_m=0.35, octaves=2, footprint_m=footprint_m, first=7)
+    tone = fbm2(x, z, tables, wavelength_m=0.35 * sc, octaves=2, footprint_m=footprint_m, first=7)
     grass = _mix((0.035, 0.075, 0.02), (0.13, 0.20, 0.05), _smoothstep(-0.8, 0.8, blades + F32(0.4) * tone))
     dry = _smoothstep(0.2, 0.8, tone)
     grass = _mix(grass, (0.20, 0.19, 0.09), dry * F32(0.5))
+    if style is not None and tuple(style.grass_colour) != (1.0, 1.0, 1.0):
+        grass = grass * np.asarray(style.grass_colour, F32)
     return _mix(soil, grass, cover)
 
 
-def bark_albedo(x, y, z, tables: NoiseTables, footprint_m, tint):
+def bark_albedo(x, y, z, tables: NoiseTables, footprint_m, tint, style=None):
     """Bark (N, 3): vertical furrows (noise stretched along the trunk axis, y), plates,
-    lichen patches and fine grain. ``tint`` (N, 3) varies per trunk."""
+    lichen patches and fine grain. ``tint`` (N, 3) varies per trunk. ``style`` (a Look, None =
+    the default look) sets the furrows' scale, elongation and contrast, the lichen cover, moss
+    patches near the base and the bark colour."""
     x = x.astype(F32)
     y = y.astype(F32)
     z = z.astype(F32)
-    furrows = fbm3(x, y, z, tables, wavelength_m=0.05, octaves=4, gain=0.55, stretch=(1.0, 5.0, 1.0),
+    sc = 1.0 if style is None else float(style.bark_scale)
+    stretch = 5.0 if style is None else float(style.bark_stretch)
+    furrows = fbm3(x, y, z, tables, wavelength_m=0.05 * sc, octaves=4, gain=0.55, stretch=(1.0, stretch, 1.0),
                    footprint_m=footprint_m, first=0)
-    grain = fbm3(x, y, z, tables, wavelength_m=0.012, octaves=2, footprint_m=footprint_m, first=5)
+    grain = fbm3(x, y, z, tables, wavelength_m=0.012 * sc, octaves=2, footprint_m=footprint_m, first=5)
     # furrows between bark plates: dark, narrow; plates: lighter, with fine grain
     plates = _smoothstep(-0.45, 0.35, furrows * F32(1.3) + F32(0.4) * grain)
-    base = _mix((0.025, 0.02, 0.016), (0.16, 0.125, 0.095), plates)
-    lichen = _smoothstep(0.35, 0.7, fbm3(x, y, z, tables, wavelength_m=0.12, octaves=3,
+    dark, light = (0.025, 0.02, 0.016), (0.16, 0.125, 0.095)
+    if style is not None and style.bark_contrast != 1.0:
+        k = float(style.bark_contrast)
+        mid = [0.5 * (a + b) for a, b in zip(dark, light)]
+        dark = tuple(max(0.004, m + k * (a - m)) for a, m in zip(dark, mid))
+        light = tuple(m + k * (b - m) for b, m in zip(light, mid))
+    base = _mix(dark, light, plates)
+    lichen_amount = 0.35 if style is None else float(style.lichen)
+    lichen = _smoothstep(0.35, 0.7, fbm3(x, y, z, tables, wavelength_m=0.12 * sc, octaves=3,
                                          footprint_m=footprint_m, first=8))
-    base = _mix(base, (0.20, 0.21, 0.15), lichen * F32(0.35))
+    base = _mix(base, (0.20, 0.21, 0.15), lichen * F32(lichen_amount))
+    if style is not None and style.moss > 0:
+        # moss: green patches, denser near the ground (the damp base of a trunk)
+        m = fbm3(x, y, z, tables, wavelength_m=0.09, octaves=3, footprint_m=footprint_m, first=3)
+        low = _smoothstep(-0.9, -0.1, y)         # 1 at the ground, 0 above 0.9 m
+        cover = _smoothstep(0.55 - float(style.moss), 0.85 - float(style.moss), m + F32(0.3) * low)
+        base = _mix(base, (0.07, 0.13, 0.03), cover * F32(0.9))
     # soil splash darkens the lowest few centimetres
     splash = _smoothstep(-0.12, 0.0, y)       # y is down: 0 at the ground
     base = base * (F32(1.0) - F32(0.35) * splash)[:, None]
+    if style is not None and tuple(style.bark_colour) != (1.0, 1.0, 1.0):
+        base = base * np.asarray(style.bark_colour, F32)
     return base * tint
 
 
-def leaf_albedo(x, y, z, tables: NoiseTables, footprint_m, tint):
-    """Foliage (N, 3): leaf-sized blobs with dark gaps between them."""
+def leaf_albedo(x, y, z, tables: NoiseTables, footprint_m, tint, style=None):
+    """Foliage (N, 3): leaf-sized blobs with dark gaps between them (``style.leaf_scale``
+    scales the leaves)."""
     x = x.astype(F32)
     y = y.astype(F32)
     z = z.astype(F32)
-    leaves = fbm3(x, y, z, tables, wavelength_m=0.08, octaves=4, gain=0.6, footprint_m=footprint_m, first=2)
+    sc = 1.0 if style is None else float(style.leaf_scale)
+    leaves = fbm3(x, y, z, tables, wavelength_m=0.08 * sc, octaves=4, gain=0.6, footprint_m=footprint_m, first=2)
     c = _mix((0.012, 0.03, 0.008), (0.10, 0.19, 0.05), _smoothstep(-0.6, 0.6, leaves))
     sunlit = _smoothstep(0.5, 0.9, leaves)
     c = _mix(c, (0.18, 0.24, 0.07), sunlit * F32(0.5))
