@@ -194,11 +194,18 @@ def test_finder_errors():
 @pytest.mark.parametrize("field,value", [
     ("band_m", (0.6, 0.2)), ("diameter_m", (0.0, 0.3)), ("max_distance_m", 1.0),
     ("min_coverage", 1.5), ("column_fill", -0.1), ("min_score", 2.0), ("slice_m", 1.0),
-    ("min_texture_grey_px", -1.0), ("disparity_bin_px", 0.0), ("ground", "auto"), ("step_px", 0)])
+    ("min_texture_grey_px", -1.0), ("disparity_bin_px", 0.0), ("ground", "plane"), ("step_px", 0)])
 def test_config_validation(field, value):
     with pytest.raises(ValidationError) as e:
         StereoFinderConfig(**{field: value})
     assert e.value.field == field
+
+
+def test_ground_words_are_locates():
+    """locate's words: "auto" (fit, mount as fallback) and "mount"; "fit" is the old alias."""
+    assert StereoFinderConfig().ground == "auto"
+    assert StereoFinderConfig(ground="fit").ground == "auto"
+    assert StereoFinderConfig(ground="mount").ground == "mount"
 
 
 def test_texture_map():

@@ -21,6 +21,7 @@ Examples:
   stereoloc sim calib --rig example --views 20 --board-file chess_10x7_25mm -o sim-calib
   stereoloc sim orchard --rig example --seed 3 --pitch-deg 5 --light strong -o sim-orchard
   stereoloc sim orchard --rig cheap --seed 1 --plant-spacing-m 1.2:1.5 --radius-m 0.04:0.08 -o cheap
+  stereoloc sim orchard --rig example --look random --seed 7 -o sim-orchard-look7
   stereoloc sim sequence --rig example --seed 2 --speed-mps 1.2 --fps 4 --frames 8 -o sim-seq
 """
 
@@ -90,6 +91,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     _common(o, supersample_default=1)
     _scene_options(o)
     o.add_argument("--overlay", action="store_true", help="also write overlay.png (the truth drawn on the left image)")
+    o.add_argument("--look", choices=("default", "random"), default="default",
+                   help="'random': textures, trunk shapes, clutter, light, sensors and lens drawn from --seed "
+                        "(docs/simulator.md, Looks); default: the simulator's own look")
     s = sub.add_parser("sequence", help="the rig driving down the alley",
                        description="Render a sequence of pairs while the rig drives down the alley (with a "
                                    "slow seeded sway of yaw, offset, roll and pitch); poses.csv gives each "
@@ -206,9 +210,15 @@ def _run_orchard(args) -> int:
     from ..io.simfiles import write_orchard
     from ..sim import render_pair
 
+    from ..sim import orchard_scene
+    from ..sim.look import look_from_name
+
     rig = _load_rig(args)
     scene, pose = _scene_and_pose(args, rig)
-    pair = render_pair(rig, scene, pose, light=args.light, seed=args.seed, **_render_kw(args))
+    look = look_from_name(args.look, args.seed)
+    if not look.is_default:
+        scene = orchard_scene(look.orchard_params(scene.params), seed=args.seed, look=look)
+    pair = render_pair(rig, scene, pose, light=args.light, seed=args.seed, look=look, **_render_kw(args))
     write_orchard(pair, args.output)
     if args.overlay:
         from ..sim.overlay import truth_overlay
@@ -218,6 +228,7 @@ def _run_orchard(args) -> int:
     n_vis = sum(t.box is not None for t in pair.truth)
     print(f"wrote {args.output}: left.png, right.png ({rig.image_size}), truth.csv ({len(pair.truth)} trunks, "
           f"{n_vis} visible, {n_lab} labelled), boxes.xml, boxes.txt, depth_left.npy, rig.yaml"
+          + (f", look {look.name}" if not look.is_default else "")
           + (", overlay.png" if args.overlay else ""))
     return 0
 

@@ -73,9 +73,10 @@ class StereoFinderConfig:
         Disparity resolution of the grid, px (about twice the SGBM noise).
     min_score : float
         Lowest score kept (score = coverage x fill, in [0, 1]).
-    ground : {"fit", "mount"}
-        Fit the ground plane per pair (falls back to the rig's mount when the fit fails), or
-        use the mount.
+    ground : {"auto", "mount"}
+        ``"auto"``: fit the ground plane per pair (falls back to the rig's mount when the fit
+        fails), as locate's ``--ground auto``; ``"mount"``: use the mount. ``"fit"`` is accepted
+        as an alias of ``"auto"`` (its old name) and stored as ``"auto"``.
     max_tilt_deg : float
         A fitted ground tilted more than this from the mount's is rejected (mount used).
     step_px : int
@@ -96,7 +97,7 @@ class StereoFinderConfig:
     slice_m: float = 0.05
     disparity_bin_px: float = 0.5
     min_score: float = 0.25
-    ground: str = "fit"
+    ground: str = "auto"
     max_tilt_deg: float = 25.0
     step_px: int = 1
     max_top_m: float = 2.5
@@ -124,8 +125,10 @@ class StereoFinderConfig:
             raise ValidationError(f"must be >= 0, got {self.min_texture_grey_px}", field="min_texture_grey_px")
         if not self.disparity_bin_px > 0:
             raise ValidationError(f"must be > 0, got {self.disparity_bin_px}", field="disparity_bin_px")
-        if self.ground not in ("fit", "mount"):
-            raise ValidationError(f"must be 'fit' or 'mount', got {self.ground!r}", field="ground")
+        if self.ground == "fit":                 # the old name of "auto"
+            object.__setattr__(self, "ground", "auto")
+        if self.ground not in ("auto", "mount"):
+            raise ValidationError(f"must be 'auto' or 'mount', got {self.ground!r}", field="ground")
         if int(self.step_px) != self.step_px or self.step_px < 1:
             raise ValidationError(f"must be an integer >= 1, got {self.step_px}", field="step_px")
 
@@ -223,7 +226,7 @@ def _ground_model(rect, disp, rig, cfg, flags):
     from ..ground import fit_ground_plane, ground_from_mount, ground_points
 
     mount = rig.mount
-    if cfg.ground == "fit":
+    if cfg.ground == "auto":
         try:
             pts = ground_points(rect, disp, step=2, max_distance_m=cfg.max_distance_m)
             return fit_ground_plane(pts, prior_mount=mount, max_tilt_deg=cfg.max_tilt_deg)
@@ -334,7 +337,7 @@ def find_trunks(rig, left_bgr: np.ndarray, right_bgr: np.ndarray, config: Stereo
     n_slices = max(1, int(round((hi - lo) / cfg.slice_m)))
     block_fat_px = (preset.block_size - 1) / 2.0      # SGBM widens foreground by ~half a block
 
-    gray = _ColumnGray(_column_gray(rl), u0)
+    gray = _ColumnGray(_column_gray(rl), u0, _column_gray(rr))
     cands = []
     for lab in range(n_lab):
         idx_all = order[starts[lab]:ends[lab]]
@@ -374,6 +377,7 @@ class _ColumnGray:
 
     image: np.ndarray
     u0: int
+    right: np.ndarray | None = None
 
 
 @lru_cache(maxsize=8)
@@ -501,6 +505,54 @@ def _refine_edges(canvas: "_ColumnGray", u_left, u_right, v0, v1, search_px):
     return uL + off, uR + off
 
 
+#: The patch re-measurement searches this far (px) around SGBM's disparity, in steps of this.
+REFINE_SEARCH_PX, REFINE_STEP_PX = 1.5, 0.1
+#: ... and keeps its result only when the patches correlate at least this well (ZNCC).
+REFINE_MIN_ZNCC = 0.6
+
+
+def _refine_disparity(canvas: "_ColumnGray", u_left, u_right, v0, v1, d0):
+    """Disparity (px) of the trunk's patch (rectified columns ``u_left .. u_right``, rows
+    ``v0 .. v1``) by zero-mean normalised cross-correlation with the right image over sub-pixel
+    shifts around ``d0`` (linear interpolation along the rows, parabola through the best three);
+    None when the patch is too small, flat, or the best match is weak or at the search's end."""
+    if canvas.right is None:
+        return None
+    L, Rimg, off = canvas.image, canvas.right, canvas.u0
+    H, W = L.shape
+    width = u_right - u_left
+    inset = 1.0 if width >= 5 else 0.0                 # the silhouette's columns mix in the background
+    c0 = int(np.ceil(u_left + inset)) - off
+    c1 = int(np.floor(u_right - inset)) - off + 1
+    r0, r1 = int(max(0, np.floor(v0))), int(min(H, np.ceil(v1) + 1))
+    if c1 - c0 < 2 or r1 - r0 < 4 or c0 < 0 or c1 > W:
+        return None
+    patch = L[r0:r1, c0:c1].astype(np.float64)
+    patch = patch - patch.mean()
+    pn = np.sqrt((patch * patch).sum())
+    if pn < 1e-6 * patch.size or patch.std() < 1.0:
+        return None
+    shifts = d0 + np.arange(-REFINE_SEARCH_PX, REFINE_SEARCH_PX + 1e-9, REFINE_STEP_PX)
+    x = np.arange(c0, c1)[None, :] - shifts[:, None]          # right-image columns (K, w)
+    if x.min() < 0 or x.max() > W - 2:
+        return None
+    xf = np.floor(x).astype(int)
+    fr = x - xf
+    strip = Rimg[r0:r1].astype(np.float64)
+    vals = strip[:, xf] * (1 - fr)[None] + strip[:, xf + 1] * fr[None]     # (h, K, w)
+    vals = vals - vals.mean(axis=(0, 2), keepdims=True)
+    num = np.einsum("hkw,hw->k", vals, patch)
+    den = np.sqrt(np.einsum("hkw,hkw->k", vals, vals)) * pn
+    zncc = num / np.maximum(den, 1e-9)
+    k = int(np.argmax(zncc))
+    if zncc[k] < REFINE_MIN_ZNCC or k == 0 or k == len(shifts) - 1:
+        return None
+    a, b, c = zncc[k - 1], zncc[k], zncc[k + 1]
+    den2 = a - 2 * b + c
+    dk = 0.5 * (a - c) / den2 if den2 < 0 else 0.0
+    return float(shifts[k] + np.clip(dk, -0.5, 0.5) * REFINE_STEP_PX)
+
+
 def _evaluate(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray) -> dict:
     lo, hi = cfg.band_m
     uc, vc, dc, hc = uB[idx], vB[idx], dB[idx], hB[idx]
@@ -519,6 +571,13 @@ def _evaluate(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray) -
                            search_px=block_fat_px + 2)
     if uR - uL >= 0.6 * (u_right - u_left):       # a step inside the trunk is not its edge
         u_left, u_right = uL, uR
+    # SGBM's sub-pixel disparities lock onto whole pixels (a third of a pixel at 3 px is 10 % of
+    # the depth on a small-baseline rig): re-measure on the trunk's own patch
+    v_up = vc[upper] if upper.sum() >= 5 else vc
+    d_ref = _refine_disparity(gray, u_left, u_right, float(v_up.min()), float(v_up.max()), d_med)
+    if d_ref is not None:
+        d_med = d_ref
+        Z = float(rect.depth_from_disparity(d_med))
     width_px = u_right - u_left + 1.0
     cols = max(1.0, width_px / s)
     rows_per_slice = cfg.slice_m * rect.fy_px / Z / s
