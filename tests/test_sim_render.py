@@ -300,3 +300,126 @@ def test_default_look_renders_byte_identical(rig_name, seed):
     for a in (p.left, p.right, p.depth_left, p.objects_left):
         h.update(np.ascontiguousarray(a).tobytes())
     assert h.hexdigest()[:16] == RENDER_SHA[(rig_name, seed)]
+
+
+# -- looks (issue 13): variety with exact truth ---------------------------------------------------
+def _shaped_look():
+    from stereoloc.sim.look import Look
+
+    return Look(name="shaped", taper_per_m=(0.1, 0.3), lean_deg=8.0, ellipticity=(0.55, 0.8), bark_roughness=0.4,
+                moss=0.4, bark_scale=1.5, bark_stretch=2.0, bark_contrast=1.4, grass_cover=0.3,
+                sun_elevation_deg=12.0, sun_azimuth_deg=5.0, overcast=0.3, defocus_px=0.6, motion_px=2.0,
+                noise_scale=1.5, jpeg_quality=80, gain_right=0.9, distortion_scale=0.8)
+
+
+def test_sample_look_is_seeded_and_varied():
+    from stereoloc.sim.look import DEFAULT_LOOK, Look, look_from_name, sample_look
+
+    a = sample_look(np.random.default_rng(3))
+    assert a == sample_look(np.random.default_rng(3))
+    looks = [look_from_name("random", s) for s in range(12)]
+    assert len({lk.bark_scale for lk in looks}) == 12 and not any(lk.is_default for lk in looks)
+    # every varied quantity really varies across seeds
+    for f in ("lean_deg", "sun_elevation_deg", "noise_scale", "gain_right", "distortion_scale", "weed_scale"):
+        assert np.ptp([getattr(lk, f) for lk in looks]) > 0, f
+    assert look_from_name("default", 5) is DEFAULT_LOOK and Look().is_default
+    assert Look().texture_style is None and Look().orchard_params(OrchardParams()) == OrchardParams()
+
+
+@pytest.mark.parametrize("field,value", [("lean_deg", 45.0), ("taper_per_m", (0.3, 0.1)), ("ellipticity", (0.1, 1.0)),
+                                         ("vignetting", (0.2,)), ("bark_colour", (1.0, 1.0)), ("jpeg_quality", 0),
+                                         ("sun_elevation_deg", 1.0), ("base_weed_fraction", 2.0)])
+def test_look_validation(field, value):
+    from stereoloc.sim.look import Look
+
+    with pytest.raises(ValidationError) as e:
+        Look(**{field: value})
+    assert e.value.field == f"look.{field}"
+    from stereoloc.sim.look import look_from_name
+
+    with pytest.raises(ValidationError, match="'default' or 'random'"):
+        look_from_name("pretty", 0)
+
+
+def test_trunk_quadric_hits_and_normals():
+    """A GEOM_TRUNK hit lies on the surface (F = 0, inside the height range) and its normal is
+    the gradient of F (central differences), for a tapered, leaning, elliptic trunk."""
+    from stereoloc.sim.raycast import _hit_trunk, _trunk_quadric, trunk_normals
+
+    c, s, ext = np.array([0.2, 0.0, 5.0]), np.array([0.12, 1.6, 0.07]), np.array([0.08, -0.05, 0.25, 0.7])
+    o = np.array([0.0, -1.0, 0.0])
+    rng = np.random.default_rng(0)
+    tgt = np.stack([rng.uniform(0.0, 0.4, 400), rng.uniform(-1.7, 0.0, 400), np.full(400, 5.0)], 1)
+    d = tgt - o
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    t = _hit_trunk(o, d[:, 0], d[:, 1], d[:, 2], c, s, ext)
+    hit = np.isfinite(t)
+    assert 50 < hit.sum() < 400
+    P = o + t[hit, None] * d[hit]
+    F = _trunk_quadric(P[:, 0], P[:, 1], P[:, 2], 0.0, 0.0, 0.0, c, s, ext)[2]
+    assert np.abs(F).max() < 1e-9 and (P[:, 1] <= 0).all() and (P[:, 1] >= -s[1]).all()
+    n = trunk_normals(P, c, s, ext)
+    h = 1e-6
+    g = np.stack([(_trunk_quadric(*(P + h * e).T, 0.0, 0.0, 0.0, c, s, ext)[2]
+                   - _trunk_quadric(*(P - h * e).T, 0.0, 0.0, 0.0, c, s, ext)[2]) / (2 * h) for e in np.eye(3)], 1)
+    g /= np.linalg.norm(g, axis=1, keepdims=True)
+    assert np.abs(n - g).max() < 1e-5
+    assert (np.einsum("ij,ij->i", n, d[hit]) < 0).all()       # facing the camera
+
+
+@pytest.fixture(scope="module")
+def shaped_pair():
+    look = _shaped_look()
+    scene = orchard_scene(look.orchard_params(OrchardParams()), seed=4, look=look)
+    return render_pair(simcache.rig("example", (640, 360)), scene, CameraPose(pitch_deg=3.0, yaw_deg=2.0),
+                       noise=False, look=look, seed=4)
+
+
+def test_shaped_trunks_truth_is_exact(shaped_pair):
+    """Tapered, leaning, elliptic trunks: the front contact is on the trunk's section at the
+    ground, on the line from the camera's foot point to the axis, and the left depth map sees
+    the trunk's surface at the contact's pixel."""
+    pair = shaped_pair
+    scene = pair.scene
+    assert all(not t.is_cylinder for t in scene.trunks)
+    assert pair.rig.left.dist[0] == pytest.approx(0.8 * simcache.rig("example", (640, 360)).left.dist[0])
+    T_alley_ground = pair.pose.T_alley_ground()
+    n_checked = 0
+    for t, tt in zip(scene.trunks, pair.truth):
+        con_a = T_alley_ground[:3, :3] @ np.array([tt.x_m, 0.0, tt.z_m]) + T_alley_ground[:3, 3]
+        # on the elliptic section at the ground
+        cth, sth = np.cos(t.section_angle_rad), np.sin(t.section_angle_rad)
+        dx, dz = con_a[0] - t.x_m, con_a[2] - t.z_m
+        q1, q2 = cth * dx + sth * dz, -sth * dx + cth * dz
+        assert (q1 / t.radius_m) ** 2 + (q2 / t.minor_radius_m) ** 2 == pytest.approx(1.0, abs=1e-9)
+        # on the line from the foot point (G's origin) to the axis, in front of the axis
+        ax = np.array([tt.axis_x_m, tt.axis_z_m])
+        con = np.array([tt.x_m, tt.z_m])
+        assert abs(ax[0] * con[1] - ax[1] * con[0]) < 1e-9 and np.linalg.norm(con) < np.linalg.norm(ax)
+        assert np.isclose(np.linalg.norm(ax) - tt.radius_m, tt.distance_m)
+        if tt.labelled:
+            u, v = pair.rig.left.project(np.array([[tt.X_m, tt.Y_m, tt.Z_m]]))[0]
+            iu, iv = int(round(u)), int(round(v))
+            win = pair.depth_left[max(iv - 1, 0):iv + 2, max(iu - 1, 0):iu + 2]
+            assert np.min(np.abs(win - tt.Z_m)) < DEPTH_REL_TOL * tt.Z_m, (tt.id, tt.Z_m, win)
+            n_checked += 1
+    assert n_checked >= 4
+
+
+def test_shaped_look_changes_the_images_not_the_layout(shaped_pair):
+    base = simcache.orchard_pair("example", 4, (640, 360), noise=False, pitch_deg=3.0, yaw_deg=2.0)
+    look_scene, plain = shaped_pair.scene, base.scene
+    assert [(t.x_m, t.z_m, t.radius_m) for t in look_scene.trunks] == [(t.x_m, t.z_m, t.radius_m)
+                                                                        for t in plain.trunks]
+    assert np.abs(shaped_pair.left.astype(int) - base.left.astype(int)).mean() > 5
+
+
+def test_cli_orchard_look_random(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "o"
+    r = subprocess.run([sys.executable, "-m", "stereoloc", "sim", "orchard", "--rig", "cheap", "--size", "160x120",
+                        "--look", "random", "--seed", "7", "-o", str(out)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "look random-7" in r.stdout and (out / "truth.csv").exists()

@@ -32,7 +32,9 @@ TRUTH_COLUMNS = ("id", "row", "axis_x_m", "axis_z_m", "radius_m", "x_m", "z_m", 
 class TrunkTruth:
     """The truth of one trunk of a rendered pair (the columns of truth.csv).
 
-    ``axis_x_m, axis_z_m``: the trunk's centre on the ground in G; ``x_m, z_m``: the front
+    ``axis_x_m, axis_z_m``: the trunk's centre on the ground in G; ``radius_m``: the distance
+    from that centre to the trunk's surface at the ground towards the camera's foot point (the
+    radius; for an elliptic section, its radius in that direction); ``x_m, z_m``: the front
     ground-contact point in G (docs/conventions.md); ``X_m, Y_m, Z_m``: the same point in the
     left camera frame; ``distance_m = sqrt(x^2 + z^2)``; ``box``: the tight inclusive box of
     the visible lower trunk in the original left image (None when no pixel of it is visible);

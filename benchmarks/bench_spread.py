@@ -1,0 +1,134 @@
+#!/usr/bin/env python3
+"""Spread over seeds and looks: the stereo trunk finder and locate with exact boxes.
+
+    .venv/bin/python benchmarks/bench_spread.py [--seeds 6] [--quick]
+
+For both test rigs (the example 1280x720 rig and the cheap 640x480 6 cm rig of sim/rigs.py),
+renders orchard pairs with random camera poses (height 0.6-1.3 m, pitch -2..8 deg, roll +-3,
+yaw +-6, offset +-0.4 m) from seeds 200, 201, ... (held out: the finder was tuned on seeds
+100-105), each once with the default look and once with ``look_from_name("random", seed)``.
+Per scene it reports, over the labelled trunks within 9 m:
+
+- finder: recall (an ``ok`` row of locate_pair on the finder's boxes whose ground position is
+  within 0.3 m of the trunk's front contact point), precision (rows within 0.3 m of some
+  trunk; a row that is not ``ok`` is placed at the finder's own estimate), mean distance error
+  of the found ones;
+- locate with the exact boxes of the truth: share ``ok``, mean and max distance error.
+
+The table gives the median and the worst scene per rig and look, and the pooled figures;
+targets (issue 13) for the finder on unseen randomised scenes: recall >= 90 %, precision
+>= 90 %, mean distance error <= 1 %. The runner (benchmarks/run.py) picks this file up by its
+``bench_`` name.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+RANGE_M, TOL_M = 9.0, 0.3
+FIRST_SEED = 200
+
+
+def pose_for(seed):
+    from stereoloc.sim import CameraPose
+
+    rng = np.random.default_rng(seed + 999)
+    return CameraPose(height_m=float(rng.uniform(0.6, 1.3)), pitch_deg=float(rng.uniform(-2, 8)),
+                      roll_deg=float(rng.uniform(-3, 3)), yaw_deg=float(rng.uniform(-6, 6)),
+                      offset_m=float(rng.uniform(-0.4, 0.4)))
+
+
+def render(rig_name, seed, look_name):
+    from stereoloc.sim import OrchardParams, orchard_scene, render_pair
+    from stereoloc.sim.look import look_from_name
+    from stereoloc.sim.rigs import rig_by_name
+
+    look = look_from_name(look_name, seed)
+    scene = orchard_scene(look.orchard_params(OrchardParams()), seed=seed, look=look)
+    return render_pair(rig_by_name(rig_name), scene, pose_for(seed), seed=seed, look=look)
+
+
+def score_scene(pair):
+    from stereoloc.detectors.stereo_finder import find_trunks
+    from stereoloc.localisation import locate_pair
+
+    truth = pair.truth
+    tx = np.array([t.x_m for t in truth])
+    tz = np.array([t.z_m for t in truth])
+    want = [j for j, t in enumerate(truth) if t.labelled and t.distance_m <= RANGE_M]
+    res = find_trunks(pair.rig, pair.left, pair.right)
+    fixes = locate_pair(pair.rig, pair.left, pair.right, [t.box for t in res.trunks])
+    hit, real, errs = set(), 0, []
+    for t, f in zip(res.trunks, fixes):
+        x, z = (f.x_m, f.z_m) if f.status == "ok" else (t.x_m, t.z_m)
+        gap = np.hypot(tx - x, tz - z)
+        j = int(np.argmin(gap))
+        if gap[j] <= TOL_M:
+            real += 1
+            if f.status == "ok" and j in want and j not in hit:
+                hit.add(j)
+                errs.append(abs(f.distance_m - truth[j].distance_m) / truth[j].distance_m)
+    exact = locate_pair(pair.rig, pair.left, pair.right, [truth[j].box for j in want])
+    ex_err = [abs(f.distance_m - truth[j].distance_m) / truth[j].distance_m
+              for j, f in zip(want, exact) if f.status == "ok"]
+    return dict(want=len(want), found=len(hit), rows=len(res.trunks), real=real, errs=errs,
+                ex_ok=sum(f.status == "ok" for f in exact), ex_errs=ex_err)
+
+
+def pct(v):
+    return f"{100 * v:.1f} %" if np.isfinite(v) else "n/a"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=6, help="scenes per rig and look (default 6)")
+    ap.add_argument("--quick", action="store_true", help="2 scenes per rig and look")
+    args = ap.parse_args(argv)
+    n = 2 if args.quick else args.seeds
+    t0 = time.perf_counter()
+    print("## Spread over seeds and looks (stereo finder; locate with exact boxes)\n")
+    print(f"Held-out seeds {FIRST_SEED}..{FIRST_SEED + n - 1} per rig and look, labelled trunks within "
+          f"{RANGE_M:g} m; per-scene median / worst, then pooled.\n")
+    print("| rig | look | scenes | trunks | finder recall med / worst / pooled | finder precision med / worst / pooled "
+          "| finder mean dist. err. pooled (worst scene) | exact boxes ok med / worst | exact mean / max err. |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    verdict = []
+    for rig_name in ("example", "cheap"):
+        for look_name in ("default", "random"):
+            rows = [score_scene(render(rig_name, FIRST_SEED + i, look_name)) for i in range(n)]
+            rec = [r["found"] / r["want"] for r in rows if r["want"]]
+            prec = [r["real"] / r["rows"] for r in rows if r["rows"]]
+            errs = [e for r in rows for e in r["errs"]]
+            worst_err = max((np.mean(r["errs"]) for r in rows if r["errs"]), default=np.nan)
+            ex_ok = [r["ex_ok"] / r["want"] for r in rows if r["want"]]
+            ex_err = [e for r in rows for e in r["ex_errs"]]
+            W = sum(r["want"] for r in rows)
+            F = sum(r["found"] for r in rows)
+            N = sum(r["rows"] for r in rows)
+            R = sum(r["real"] for r in rows)
+            rec_p, prec_p = F / max(W, 1), R / max(N, 1)
+            mean_e = float(np.mean(errs)) if errs else np.nan
+            print(f"| {rig_name} | {look_name} | {n} | {W} | {pct(np.median(rec))} / {pct(min(rec))} / {pct(rec_p)} "
+                  f"| {pct(np.median(prec))} / {pct(min(prec))} / {pct(prec_p)} | {pct(mean_e)} ({pct(worst_err)}) "
+                  f"| {pct(np.median(ex_ok))} / {pct(min(ex_ok))} "
+                  f"| {pct(np.mean(ex_err) if ex_err else np.nan)} / {pct(max(ex_err) if ex_err else np.nan)} |",
+                  flush=True)
+            if look_name == "random":
+                ok = rec_p >= 0.9 and prec_p >= 0.9 and mean_e <= 0.01
+                verdict.append(f"- {rig_name}, random looks: finder target (recall, precision >= 90 %, mean "
+                               f"error <= 1 %) {'MET' if ok else 'NOT met'}")
+    print("\n" + "\n".join(verdict))
+    print(f"\n(rendering and measuring took {time.perf_counter() - t0:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
