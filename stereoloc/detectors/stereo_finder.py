@@ -338,7 +338,7 @@ def find_trunks(rig, left_bgr: np.ndarray, right_bgr: np.ndarray, config: Stereo
     block_fat_px = (preset.block_size - 1) / 2.0      # SGBM widens foreground by ~half a block
 
     gray = _ColumnGray(_column_gray(rl), u0, _column_gray(rr))
-    cands = []
+    cands, narrow = [], []
     for lab in range(n_lab):
         idx_all = order[starts[lab]:ends[lab]]
         if idx_all.size < 10:
@@ -351,9 +351,17 @@ def find_trunks(rig, left_bgr: np.ndarray, right_bgr: np.ndarray, config: Stereo
             if diagnostics is not None:
                 diagnostics.append({k: v for k, v in c.items() if k != "v_band"})
             if c["reason"] != "trunk":
+                if c["reason"] == "width" and c["diameter"] < cfg.diameter_m[0]:
+                    narrow.append((idx, c))
                 _count(rejected, c["reason"])
                 continue
             cands.append(c)
+    # a trunk whose face has no texture (in shadow, smooth bark) leaves only its two silhouette
+    # edges in the band: two runs too narrow for a trunk, at one depth, a trunk's width apart
+    for c in _merge_narrow(narrow, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray):
+        if diagnostics is not None:
+            diagnostics.append({k: v for k, v in c.items() if k != "v_band"})
+        cands.append(c)
 
     cands = _suppress_overlaps(cands)
     trunks = []
@@ -553,7 +561,10 @@ def _refine_disparity(canvas: "_ColumnGray", u_left, u_right, v0, v1, d0):
     return float(shifts[k] + np.clip(dk, -0.5, 0.5) * REFINE_STEP_PX)
 
 
-def _evaluate(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray) -> dict:
+def _evaluate(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray, *, min_fill=True) -> dict:
+    """Measure one run of columns as a trunk candidate; ``reason`` says whether it is one.
+    ``min_fill=False`` (two silhouette edges of one trunk) scores the fill over the edges'
+    columns only: the face between them has no points by construction."""
     lo, hi = cfg.band_m
     uc, vc, dc, hc = uB[idx], vB[idx], dB[idx], hB[idx]
     sl = np.clip(((hc - lo) / (hi - lo) * n_slices).astype(int), 0, n_slices - 1)
@@ -580,11 +591,12 @@ def _evaluate(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray) -
         Z = float(rect.depth_from_disparity(d_med))
     width_px = u_right - u_left + 1.0
     cols = max(1.0, width_px / s)
+    fill_cols = cols if min_fill else max(1.0, np.unique(uc).size)
     rows_per_slice = cfg.slice_m * rect.fy_px / Z / s
-    covered = counts >= np.maximum(2.0, 0.2 * rows_per_slice * cols)
+    covered = counts >= np.maximum(2.0, 0.2 * rows_per_slice * fill_cols)
     coverage = float(covered.mean())
     diameter = width_px * Z / rect.fx_px
-    fill = float(idx.size / max(1.0, cols * rows_per_slice * n_slices))
+    fill = float(idx.size / max(1.0, fill_cols * rows_per_slice * n_slices))
     score = coverage * min(1.0, fill)
     if not covered[-1]:
         reason = "below_band_top"
@@ -599,6 +611,29 @@ def _evaluate(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray) -
     return dict(u_left=u_left, u_right=u_right, d=d_med, Z=Z, diameter=diameter, coverage=coverage,
                 fill=min(fill, 1.0), n=int(idx.size), score=score, v_band=float(np.median(vc)),
                 reason=reason)
+
+
+def _merge_narrow(narrow, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray):
+    """Trunks made of two neighbouring too-narrow runs at one disparity (see find_trunks)."""
+    narrow = sorted(narrow, key=lambda ic: ic[1]["u_left"])
+    out, used = [], set()
+    for i in range(len(narrow) - 1):
+        if i in used:
+            continue
+        (ia, a), (ib, b) = narrow[i], narrow[i + 1]
+        d = 0.5 * (a["d"] + b["d"])
+        if abs(a["d"] - b["d"]) > max(cfg.disparity_bin_px, 0.03 * d):
+            continue
+        Z = float(rect.depth_from_disparity(d))
+        span_m = (b["u_right"] - a["u_left"] + 1.0) * Z / rect.fx_px
+        if not cfg.diameter_m[0] <= span_m <= cfg.diameter_m[1]:
+            continue
+        c = _evaluate(np.concatenate([ia, ib]), uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray,
+                      min_fill=False)
+        if c["reason"] == "trunk":
+            out.append(c)
+            used.update((i, i + 1))
+    return out
 
 
 def _suppress_overlaps(cands):
