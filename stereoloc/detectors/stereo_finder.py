@@ -45,6 +45,11 @@ from ..errors import DetectorError, LocalisationError, ValidationError
 
 #: Gaps (m) between well-filled columns that do not split a trunk in two.
 MAX_GAP_M = 0.10
+#: A change of disparity larger than this many disparity bins (or 6 % of the disparity) between
+#: a column and the run so far starts a new trunk. At the far end of a small-baseline rig (3-4 px
+#: of disparity) two trunks 1.5 m apart in depth differ by under a pixel: 2 bins joined them
+#: (cheap rig, tuning seeds 100-105 with random looks: recall 28/42 at 2 bins, 32/42 at 1.2).
+JUMP_BINS = 1.2
 
 __all__ = ["StereoFinderConfig", "FoundTrunk", "FinderResult", "find_trunks", "StereoTrunkFinder"]
 
@@ -458,7 +463,7 @@ def _column_runs(idx, uB, dB, rect, cfg, s, *, min_fill=0.5):
             # a gap narrower than MAX_GAP_M (smooth bark without texture, a highlight) does
             # not split a trunk; a change of disparity does
             gap_px = max(2 * s, MAX_GAP_M * rect.fx_px * (dmed[k] + rect.doffs_px) / rect.fB_px_m)
-            if cols[k] - cols[prev] > gap_px or jump > max(2 * cfg.disparity_bin_px, 0.06 * dmed[k]):
+            if cols[k] - cols[prev] > gap_px or jump > max(JUMP_BINS * cfg.disparity_bin_px, 0.06 * dmed[k]):
                 runs.append(cur)
                 cur = []
         cur.append(k)
