@@ -215,3 +215,63 @@ def test_texture_map():
     assert texture_map(ramp, 7)[20, 20] == pytest.approx(3.0)
     # the finder ignores textureless pixels: a vertical ramp has no horizontal texture
     assert texture_map(ramp.T.copy(), 7)[20, 20] == pytest.approx(0.0)
+
+
+# -- unseen randomised scenes (issue 13) ----------------------------------------------------------
+#: Seeds never used while tuning the finder (tuning: 100-113; benchmarks/bench_spread.py: 200-205).
+UNSEEN_SEEDS = (300, 301, 302, 303)
+
+
+def _random_pose(seed):
+    from stereoloc.sim import CameraPose
+
+    rng = np.random.default_rng(seed + 999)
+    return CameraPose(height_m=float(rng.uniform(0.6, 1.3)), pitch_deg=float(rng.uniform(-2, 8)),
+                      roll_deg=float(rng.uniform(-3, 3)), yaw_deg=float(rng.uniform(-6, 6)),
+                      offset_m=float(rng.uniform(-0.4, 0.4)))
+
+
+@pytest.fixture(scope="module")
+def unseen_results():
+    from stereoloc.sim import OrchardParams, orchard_scene, render_pair
+    from stereoloc.sim.look import look_from_name
+
+    out = []
+    for seed in UNSEEN_SEEDS:
+        look = look_from_name("random", seed)
+        scene = orchard_scene(look.orchard_params(OrchardParams()), seed=seed, look=look)
+        pair = render_pair(simcache.rig("example"), scene, _random_pose(seed), seed=seed, look=look)
+        res = find_trunks(pair.rig, pair.left, pair.right)
+        out.append((pair, res, locate_pair(pair.rig, pair.left, pair.right, [t.box for t in res.trunks])))
+    return out
+
+
+@pytest.mark.slow
+def test_finder_on_unseen_random_looks(unseen_results):
+    """The issue's definitions, strictly: found = an ``ok`` row within 0.3 m of a labelled
+    trunk's front contact (within 9 m); real = a row within 0.3 m of some trunk (a row that is
+    not ``ok`` is placed at the finder's own estimate)."""
+    wanted = found = rows = real = 0
+    errs = []
+    for pair, res, fixes in unseen_results:
+        tx = np.array([t.x_m for t in pair.truth])
+        tz = np.array([t.z_m for t in pair.truth])
+        hit = set()
+        for t, f in zip(res.trunks, fixes):
+            x, z = (f.x_m, f.z_m) if f.ok else (t.x_m, t.z_m)
+            gap = np.hypot(tx - x, tz - z)
+            j = int(np.argmin(gap))
+            rows += 1
+            if gap[j] <= CONTACT_TOL_M:
+                real += 1
+                tt = pair.truth[j]
+                if f.ok and tt.labelled and tt.distance_m <= MAX_RANGE_M and j not in hit:
+                    hit.add(j)
+                    errs.append(abs(f.distance_m - tt.distance_m) / tt.distance_m)
+        want = [j for j, t in enumerate(pair.truth) if t.labelled and t.distance_m <= MAX_RANGE_M]
+        wanted += len(want)
+        found += len(hit & set(want))
+    assert wanted >= 25
+    assert found / wanted >= MIN_RECALL, f"found {found} of {wanted}"
+    assert real / rows >= MIN_PRECISION, f"{rows - real} of {rows} rows are no trunk"
+    assert np.mean(errs) <= MAX_MEAN_DISTANCE_ERR, f"mean {100 * np.mean(errs):.2f} %"
