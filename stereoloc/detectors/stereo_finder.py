@@ -42,14 +42,8 @@ import numpy as np
 
 from ..detection import Detection
 from ..errors import DetectorError, LocalisationError, ValidationError
-
-#: Gaps (m) between well-filled columns that do not split a trunk in two.
-MAX_GAP_M = 0.10
-#: A change of disparity larger than this many disparity bins (or 6 % of the disparity) between
-#: a column and the run so far starts a new trunk. At the far end of a small-baseline rig (3-4 px
-#: of disparity) two trunks 1.5 m apart in depth differ by under a pixel: 2 bins joined them
-#: (cheap rig, tuning seeds 100-105 with random looks: recall 28/42 at 2 bins, 32/42 at 1.2).
-JUMP_BINS = 1.2
+from .trunk_candidates import (ColumnGray, column_gray, column_runs, evaluate, expected_rows, merge_narrow,
+                               suppress_overlaps)
 
 __all__ = ["StereoFinderConfig", "FoundTrunk", "FinderResult", "find_trunks", "StereoTrunkFinder"]
 
@@ -328,7 +322,7 @@ def find_trunks(rig, left_bgr: np.ndarray, right_bgr: np.ndarray, config: Stereo
     grid = ndimage.uniform_filter1d(grid, size=3, axis=1, mode="constant") * 3.0
     d_centre = d_lo + (np.arange(n_d) + 0.5) * dbin
     # rows spanned by the band at disparity d: band height * fy / Z, with 1 / Z = (d + doffs) / (f B)
-    rows_expected = _expected_rows(d_centre, rect, hi - lo, s)
+    rows_expected = expected_rows(d_centre, rect, hi - lo, s)
     occupied = grid >= np.maximum(3.0, cfg.column_fill * rows_expected)[None, :]
     labels, n_lab = ndimage.label(occupied, structure=np.ones((3, 3), bool))
     if n_lab == 0:
@@ -342,7 +336,7 @@ def find_trunks(rig, left_bgr: np.ndarray, right_bgr: np.ndarray, config: Stereo
     n_slices = max(1, int(round((hi - lo) / cfg.slice_m)))
     block_fat_px = (preset.block_size - 1) / 2.0      # SGBM widens foreground by ~half a block
 
-    gray = _ColumnGray(_column_gray(rl), u0, _column_gray(rr))
+    gray = ColumnGray(column_gray(rl), u0, column_gray(rr))
     cands, narrow = [], []
     for lab in range(n_lab):
         idx_all = order[starts[lab]:ends[lab]]
@@ -351,8 +345,8 @@ def find_trunks(rig, left_bgr: np.ndarray, right_bgr: np.ndarray, config: Stereo
             continue
         # a cluster can hold several trunks bridged by stray disparities: split it into runs of
         # columns that are filled over the band's height at one disparity
-        for idx in _column_runs(idx_all, uB, dB, rect, cfg, s):
-            c = _evaluate(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray)
+        for idx in column_runs(idx_all, uB, dB, rect, cfg, s):
+            c = evaluate(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray)
             if diagnostics is not None:
                 diagnostics.append({k: v for k, v in c.items() if k != "v_band"})
             if c["reason"] != "trunk":
@@ -363,12 +357,12 @@ def find_trunks(rig, left_bgr: np.ndarray, right_bgr: np.ndarray, config: Stereo
             cands.append(c)
     # a trunk whose face has no texture (in shadow, smooth bark) leaves only its two silhouette
     # edges in the band: two runs too narrow for a trunk, at one depth, a trunk's width apart
-    for c in _merge_narrow(narrow, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray):
+    for c in merge_narrow(narrow, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray):
         if diagnostics is not None:
             diagnostics.append({k: v for k, v in c.items() if k != "v_band"})
         cands.append(c)
 
-    cands = _suppress_overlaps(cands)
+    cands = suppress_overlaps(cands)
     trunks = []
     for c in cands:
         t = _trunk_from_candidate(c, rect, ground, cfg, p_G, h, u, d, s)
@@ -382,15 +376,6 @@ def find_trunks(rig, left_bgr: np.ndarray, right_bgr: np.ndarray, config: Stereo
 
 def _count(rejected: dict, reason: str) -> None:
     rejected[reason] = rejected.get(reason, 0) + 1
-
-
-@dataclass(frozen=True, eq=False)
-class _ColumnGray:
-    """The grey canvas and the rectified column of its first column."""
-
-    image: np.ndarray
-    u0: int
-    right: np.ndarray | None = None
 
 
 @lru_cache(maxsize=8)
@@ -429,233 +414,6 @@ def _original_extent_u(rect) -> tuple[float, float]:
         return 0.0, float(W)
     # no wider than half an image on either side (a fisheye's rectified border runs away)
     return max(float(r[:, 0].min()), -0.5 * W), min(float(r[:, 0].max()), 1.5 * W)
-
-
-def _column_gray(rect_left: np.ndarray) -> np.ndarray:
-    from ..disparity import to_gray
-
-    return to_gray(rect_left).astype(np.float32)
-
-
-def _expected_rows(d, rect, height_m, s):
-    """Rows a vertical surface ``height_m`` tall spans at disparity ``d`` (every ``s``-th row)."""
-    return height_m * rect.fy_px * (np.asarray(d, float) + rect.doffs_px) / rect.fB_px_m / s
-
-
-def _column_runs(idx, uB, dB, rect, cfg, s, *, min_fill=0.5):
-    """Split a cluster's points into runs of contiguous, well-filled columns of one disparity."""
-    lo, hi = cfg.band_m
-    u = uB[idx]
-    cols = np.unique(u)
-    col_of = np.searchsorted(cols, u)
-    n = np.bincount(col_of, minlength=cols.size)
-    dmed = np.array([np.median(dB[idx][col_of == k]) for k in range(cols.size)])
-    good = n >= min_fill * _expected_rows(dmed, rect, hi - lo, s)
-    runs, cur = [], []
-    for k in range(cols.size):
-        if not good[k]:
-            continue
-        if cur:
-            prev = cur[-1]
-            # against the whole run so far: SGBM ramps the disparity smoothly between two
-            # trunks of a row, which a column-to-column test would follow from one to the other
-            jump = abs(dmed[k] - np.median(dmed[cur]))
-            # a gap narrower than MAX_GAP_M (smooth bark without texture, a highlight) does
-            # not split a trunk; a change of disparity does
-            gap_px = max(2 * s, MAX_GAP_M * rect.fx_px * (dmed[k] + rect.doffs_px) / rect.fB_px_m)
-            if cols[k] - cols[prev] > gap_px or jump > max(JUMP_BINS * cfg.disparity_bin_px, 0.06 * dmed[k]):
-                runs.append(cur)
-                cur = []
-        cur.append(k)
-    if cur:
-        runs.append(cur)
-    out = []
-    for run in runs:
-        if len(run) < 2:
-            continue
-        d_run = float(np.median(dmed[run]))
-        tol = max(2 * cfg.disparity_bin_px, 0.06 * d_run)
-        m = np.isin(col_of, run) & (np.abs(dB[idx] - d_run) <= tol)
-        if m.sum() >= 10:
-            out.append(idx[m])
-    return out
-
-
-def _refine_edges(canvas: "_ColumnGray", u_left, u_right, v0, v1, search_px):
-    """Silhouette edges from the step in the column means of the rectified image (rows v0..v1).
-
-    Returns the first and last trunk column; each side keeps its estimate when no clear step
-    (>= 2 grey levels) is found within ``search_px``.
-    """
-    gray, off = canvas.image, canvas.u0
-    u_left, u_right = u_left - off, u_right - off        # canvas columns
-    H, W = gray.shape
-    r0, r1 = int(max(0, np.floor(v0))), int(min(H, np.ceil(v1) + 1))
-    c0 = int(max(1, np.floor(u_left - search_px)))
-    c1 = int(min(W - 1, np.ceil(u_right + search_px) + 1))
-    if r1 - r0 < 3 or c1 - c0 < 3:
-        return u_left + off, u_right + off
-    m = gray[r0:r1, c0 - 1:c1 + 1].mean(axis=0)      # m[i] is column c0 - 1 + i
-    step = np.abs(np.diff(m))                         # step[i] between columns c0-1+i and c0+i
-
-    def best(centre, first_col):
-        lo_c = int(max(c0, np.floor(centre - search_px)))
-        hi_c = int(min(c1 - 1, np.ceil(centre + search_px)))
-        if hi_c < lo_c:
-            return None
-        ks = np.arange(lo_c, hi_c + 1)
-        # edge before column k (left side: trunk starts at k) / after column k (right: ends at k)
-        e = step[ks - c0] if first_col else step[ks - c0 + 1]
-        j = int(np.argmax(e))
-        return float(ks[j]) if e[j] >= 2.0 else None
-
-    L = best(u_left, True)
-    R = best(u_right, False)
-    uL = L if L is not None else u_left
-    uR = R if R is not None else u_right
-    if uR < uL:
-        return u_left + off, u_right + off
-    return uL + off, uR + off
-
-
-#: The patch re-measurement searches this far (px) around SGBM's disparity, in steps of this.
-REFINE_SEARCH_PX, REFINE_STEP_PX = 1.5, 0.1
-#: ... and keeps its result only when the patches correlate at least this well (ZNCC).
-REFINE_MIN_ZNCC = 0.6
-
-
-def _refine_disparity(canvas: "_ColumnGray", u_left, u_right, v0, v1, d0):
-    """Disparity (px) of the trunk's patch (rectified columns ``u_left .. u_right``, rows
-    ``v0 .. v1``) by zero-mean normalised cross-correlation with the right image over sub-pixel
-    shifts around ``d0`` (linear interpolation along the rows, parabola through the best three);
-    None when the patch is too small, flat, or the best match is weak or at the search's end."""
-    if canvas.right is None:
-        return None
-    L, Rimg, off = canvas.image, canvas.right, canvas.u0
-    H, W = L.shape
-    width = u_right - u_left
-    inset = 1.0 if width >= 5 else 0.0                 # the silhouette's columns mix in the background
-    c0 = int(np.ceil(u_left + inset)) - off
-    c1 = int(np.floor(u_right - inset)) - off + 1
-    r0, r1 = int(max(0, np.floor(v0))), int(min(H, np.ceil(v1) + 1))
-    if c1 - c0 < 2 or r1 - r0 < 4 or c0 < 0 or c1 > W:
-        return None
-    patch = L[r0:r1, c0:c1].astype(np.float64)
-    patch = patch - patch.mean()
-    pn = np.sqrt((patch * patch).sum())
-    if pn < 1e-6 * patch.size or patch.std() < 1.0:
-        return None
-    shifts = d0 + np.arange(-REFINE_SEARCH_PX, REFINE_SEARCH_PX + 1e-9, REFINE_STEP_PX)
-    x = np.arange(c0, c1)[None, :] - shifts[:, None]          # right-image columns (K, w)
-    if x.min() < 0 or x.max() > W - 2:
-        return None
-    xf = np.floor(x).astype(int)
-    fr = x - xf
-    strip = Rimg[r0:r1].astype(np.float64)
-    vals = strip[:, xf] * (1 - fr)[None] + strip[:, xf + 1] * fr[None]     # (h, K, w)
-    vals = vals - vals.mean(axis=(0, 2), keepdims=True)
-    num = np.einsum("hkw,hw->k", vals, patch)
-    den = np.sqrt(np.einsum("hkw,hkw->k", vals, vals)) * pn
-    zncc = num / np.maximum(den, 1e-9)
-    k = int(np.argmax(zncc))
-    if zncc[k] < REFINE_MIN_ZNCC or k == 0 or k == len(shifts) - 1:
-        return None
-    a, b, c = zncc[k - 1], zncc[k], zncc[k + 1]
-    den2 = a - 2 * b + c
-    dk = 0.5 * (a - c) / den2 if den2 < 0 else 0.0
-    return float(shifts[k] + np.clip(dk, -0.5, 0.5) * REFINE_STEP_PX)
-
-
-def _evaluate(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray, *, min_fill=True) -> dict:
-    """Measure one run of columns as a trunk candidate; ``reason`` says whether it is one.
-    ``min_fill=False`` (two silhouette edges of one trunk) scores the fill over the edges'
-    columns only: the face between them has no points by construction."""
-    lo, hi = cfg.band_m
-    uc, vc, dc, hc = uB[idx], vB[idx], dB[idx], hB[idx]
-    sl = np.clip(((hc - lo) / (hi - lo) * n_slices).astype(int), 0, n_slices - 1)
-    counts = np.bincount(sl, minlength=n_slices).astype(float)
-    # depth from the upper half of the band: grass and weeds in front of the base would pull a
-    # median over the whole band towards the camera
-    upper = sl >= n_slices // 2
-    d_med = float(np.median(dc[upper])) if upper.sum() >= 5 else float(np.median(dc))
-    Z = float(rect.depth_from_disparity(d_med))
-    u_left = float(uc.min()) + block_fat_px
-    u_right = float(uc.max()) + (s - 1) - block_fat_px
-    if u_right < u_left:
-        u_left = u_right = 0.5 * (u_left + u_right)
-    uL, uR = _refine_edges(gray, u_left, u_right, float(vc.min()), float(vc.max()),
-                           search_px=block_fat_px + 2)
-    if uR - uL >= 0.6 * (u_right - u_left):       # a step inside the trunk is not its edge
-        u_left, u_right = uL, uR
-    # SGBM's sub-pixel disparities lock onto whole pixels (a third of a pixel at 3 px is 10 % of
-    # the depth on a small-baseline rig): re-measure on the trunk's own patch
-    v_up = vc[upper] if upper.sum() >= 5 else vc
-    d_ref = _refine_disparity(gray, u_left, u_right, float(v_up.min()), float(v_up.max()), d_med)
-    if d_ref is not None:
-        d_med = d_ref
-        Z = float(rect.depth_from_disparity(d_med))
-    width_px = u_right - u_left + 1.0
-    cols = max(1.0, width_px / s)
-    fill_cols = cols if min_fill else max(1.0, np.unique(uc).size)
-    rows_per_slice = cfg.slice_m * rect.fy_px / Z / s
-    covered = counts >= np.maximum(2.0, 0.2 * rows_per_slice * fill_cols)
-    coverage = float(covered.mean())
-    diameter = width_px * Z / rect.fx_px
-    fill = float(idx.size / max(1.0, fill_cols * rows_per_slice * n_slices))
-    score = coverage * min(1.0, fill)
-    if not covered[-1]:
-        reason = "below_band_top"
-    elif coverage < cfg.min_coverage:
-        reason = "low_coverage"
-    elif not (cfg.diameter_m[0] <= diameter <= cfg.diameter_m[1]):
-        reason = "width"
-    elif score < cfg.min_score:
-        reason = "low_score"
-    else:
-        reason = "trunk"
-    return dict(u_left=u_left, u_right=u_right, d=d_med, Z=Z, diameter=diameter, coverage=coverage,
-                fill=min(fill, 1.0), n=int(idx.size), score=score, v_band=float(np.median(vc)),
-                reason=reason)
-
-
-def _merge_narrow(narrow, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray):
-    """Trunks made of two neighbouring too-narrow runs at one disparity (see find_trunks)."""
-    narrow = sorted(narrow, key=lambda ic: ic[1]["u_left"])
-    out, used = [], set()
-    for i in range(len(narrow) - 1):
-        if i in used:
-            continue
-        (ia, a), (ib, b) = narrow[i], narrow[i + 1]
-        d = 0.5 * (a["d"] + b["d"])
-        if abs(a["d"] - b["d"]) > max(cfg.disparity_bin_px, 0.03 * d):
-            continue
-        Z = float(rect.depth_from_disparity(d))
-        span_m = (b["u_right"] - a["u_left"] + 1.0) * Z / rect.fx_px
-        if not cfg.diameter_m[0] <= span_m <= cfg.diameter_m[1]:
-            continue
-        c = _evaluate(np.concatenate([ia, ib]), uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray,
-                      min_fill=False)
-        if c["reason"] == "trunk":
-            out.append(c)
-            used.update((i, i + 1))
-    return out
-
-
-def _suppress_overlaps(cands):
-    """Of clusters that share columns at nearly the same depth keep the best (a trunk split in
-    two by a gap in its disparities)."""
-    cands = sorted(cands, key=lambda c: -c["score"])
-    kept = []
-    for c in cands:
-        clash = False
-        for k in kept:
-            overlap = min(c["u_right"], k["u_right"]) - max(c["u_left"], k["u_left"])
-            if overlap > 0 and abs(c["Z"] - k["Z"]) < max(0.3, 0.05 * k["Z"]):
-                clash = True
-                break
-        if not clash:
-            kept.append(c)
-    return kept
 
 
 def _trunk_from_candidate(c, rect, ground, cfg, p_G, h, u_all, d_all, s):
