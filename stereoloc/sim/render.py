@@ -15,7 +15,7 @@ import numpy as np
 from . import raycast
 from .raycast import (BAND_RAYS, BLOCK_COLS, GEOM_CYL, GEOM_ELL, GEOM_RECT, GEOM_TRUNK, GROUND,  # noqa: F401
                       MAT_BARK, MAT_BOARD, MAT_LEAF, MAT_STONE, MAT_WALL, MAT_WEED, MAT_WOOD, NEAR_M, Prims,
-                      TraceStats, _hit_prim, normalised_grid, pixel_grid)
+                      TraceStats, _grid_bounds, _hit_prim, _normalised_cached, normalised_grid, pixel_grid)
 from .sensor import SENSOR_LEFT, SENSOR_RIGHT, SensorModel, downsample, expose  # noqa: F401
 from .shading import LIGHTS, LightPreset, shade, shading_context, sun_direction  # noqa: F401
 
