@@ -10,8 +10,9 @@ yaw +-6, offset +-0.4 m) from seeds 200, 201, ... (held out: the finder was tune
 Per scene it reports, over the labelled trunks within 9 m:
 
 - finder: recall (an ``ok`` row of locate_pair on the finder's boxes whose ground position is
-  within 0.3 m of the trunk's front contact point), precision (rows within 0.3 m of some
-  trunk; a row that is not ``ok`` is placed at the finder's own estimate), mean distance error
+  within 0.3 m of the trunk's front contact point), precision of the ``ok`` rows (within 0.3 m
+  of some trunk: the issue's figure, only ``ok`` rows have a ground position) and, stricter, of
+  all rows (a row that is not ``ok`` placed at the finder's own estimate), mean distance error
   of the found ones;
 - locate with the exact boxes of the truth: share ``ok``, mean and max distance error.
 
@@ -66,20 +67,22 @@ def score_scene(pair):
     want = [j for j, t in enumerate(truth) if t.labelled and t.distance_m <= RANGE_M]
     res = find_trunks(pair.rig, pair.left, pair.right)
     fixes = locate_pair(pair.rig, pair.left, pair.right, [t.box for t in res.trunks])
-    hit, real, errs = set(), 0, []
+    hit, real, errs, n_ok, real_ok = set(), 0, [], 0, 0
     for t, f in zip(res.trunks, fixes):
         x, z = (f.x_m, f.z_m) if f.status == "ok" else (t.x_m, t.z_m)
         gap = np.hypot(tx - x, tz - z)
         j = int(np.argmin(gap))
+        n_ok += f.status == "ok"
         if gap[j] <= TOL_M:
             real += 1
+            real_ok += f.status == "ok"
             if f.status == "ok" and j in want and j not in hit:
                 hit.add(j)
                 errs.append(abs(f.distance_m - truth[j].distance_m) / truth[j].distance_m)
     exact = locate_pair(pair.rig, pair.left, pair.right, [truth[j].box for j in want])
     ex_err = [abs(f.distance_m - truth[j].distance_m) / truth[j].distance_m
               for j, f in zip(want, exact) if f.status == "ok"]
-    return dict(want=len(want), found=len(hit), rows=len(res.trunks), real=real, errs=errs,
+    return dict(want=len(want), found=len(hit), rows=len(res.trunks), real=real, errs=errs, n_ok=n_ok, real_ok=real_ok,
                 ex_ok=sum(f.status == "ok" for f in exact), ex_errs=ex_err)
 
 
@@ -97,15 +100,16 @@ def main(argv=None) -> int:
     print("## Spread over seeds and looks (stereo finder; locate with exact boxes)\n")
     print(f"Held-out seeds {FIRST_SEED}..{FIRST_SEED + n - 1} per rig and look, labelled trunks within "
           f"{RANGE_M:g} m; per-scene median / worst, then pooled.\n")
-    print("| rig | look | scenes | trunks | finder recall med / worst / pooled | finder precision med / worst / pooled "
-          "| finder mean dist. err. pooled (worst scene) | exact boxes ok med / worst | exact mean / max err. |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| rig | look | scenes | trunks | finder recall med / worst / pooled | precision of ok rows med / worst / "
+          "pooled | precision of all rows pooled | finder mean dist. err. pooled (worst scene) "
+          "| exact boxes ok med / worst | exact mean / max err. |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     verdict = []
     for rig_name in ("example", "cheap"):
         for look_name in ("default", "random"):
             rows = [score_scene(render(rig_name, FIRST_SEED + i, look_name)) for i in range(n)]
             rec = [r["found"] / r["want"] for r in rows if r["want"]]
-            prec = [r["real"] / r["rows"] for r in rows if r["rows"]]
+            prec = [r["real_ok"] / r["n_ok"] for r in rows if r["n_ok"]]
             errs = [e for r in rows for e in r["errs"]]
             worst_err = max((np.mean(r["errs"]) for r in rows if r["errs"]), default=np.nan)
             ex_ok = [r["ex_ok"] / r["want"] for r in rows if r["want"]]
@@ -114,17 +118,20 @@ def main(argv=None) -> int:
             F = sum(r["found"] for r in rows)
             N = sum(r["rows"] for r in rows)
             R = sum(r["real"] for r in rows)
-            rec_p, prec_p = F / max(W, 1), R / max(N, 1)
+            NO = sum(r["n_ok"] for r in rows)
+            RO = sum(r["real_ok"] for r in rows)
+            rec_p, prec_p, prec_all = F / max(W, 1), RO / max(NO, 1), R / max(N, 1)
             mean_e = float(np.mean(errs)) if errs else np.nan
             print(f"| {rig_name} | {look_name} | {n} | {W} | {pct(np.median(rec))} / {pct(min(rec))} / {pct(rec_p)} "
-                  f"| {pct(np.median(prec))} / {pct(min(prec))} / {pct(prec_p)} | {pct(mean_e)} ({pct(worst_err)}) "
+                  f"| {pct(np.median(prec))} / {pct(min(prec))} / {pct(prec_p)} | {pct(prec_all)} "
+                  f"| {pct(mean_e)} ({pct(worst_err)}) "
                   f"| {pct(np.median(ex_ok))} / {pct(min(ex_ok))} "
                   f"| {pct(np.mean(ex_err) if ex_err else np.nan)} / {pct(max(ex_err) if ex_err else np.nan)} |",
                   flush=True)
             if look_name == "random":
                 ok = rec_p >= 0.9 and prec_p >= 0.9 and mean_e <= 0.01
-                verdict.append(f"- {rig_name}, random looks: finder target (recall, precision >= 90 %, mean "
-                               f"error <= 1 %) {'MET' if ok else 'NOT met'}")
+                verdict.append(f"- {rig_name}, random looks: finder target (recall, precision of the ok rows "
+                               f">= 90 %, mean error <= 1 %) {'MET' if ok else 'NOT met'}")
     print("\n" + "\n".join(verdict))
     print(f"\n(rendering and measuring took {time.perf_counter() - t0:.0f} s)")
     return 0
