@@ -14,6 +14,8 @@ Per scene it reports, over the labelled trunks within 9 m:
   of some trunk: the issue's figure, only ``ok`` rows have a ground position) and, stricter, of
   all rows (a row that is not ``ok`` placed at the finder's own estimate), mean distance error
   of the found ones;
+- the finder's own estimate (before locate) within 0.3 m of the labelled trunk's contact: what
+  the finder detects, whatever locate's status for its box;
 - locate with the exact boxes of the truth: share ``ok``, mean and max distance error.
 
 The table gives the median and the worst scene per rig and look, and the pooled figures;
@@ -67,12 +69,15 @@ def score_scene(pair):
     want = [j for j, t in enumerate(truth) if t.labelled and t.distance_m <= RANGE_M]
     res = find_trunks(pair.rig, pair.left, pair.right)
     fixes = locate_pair(pair.rig, pair.left, pair.right, [t.box for t in res.trunks])
-    hit, real, errs, n_ok, real_ok = set(), 0, [], 0, 0
+    hit, real, errs, n_ok, real_ok, own_hit = set(), 0, [], 0, 0, set()
     for t, f in zip(res.trunks, fixes):
         x, z = (f.x_m, f.z_m) if f.status == "ok" else (t.x_m, t.z_m)
         gap = np.hypot(tx - x, tz - z)
         j = int(np.argmin(gap))
         n_ok += f.status == "ok"
+        own = np.hypot(tx - t.x_m, tz - t.z_m)
+        if own.min() <= TOL_M and int(np.argmin(own)) in want:
+            own_hit.add(int(np.argmin(own)))
         if gap[j] <= TOL_M:
             real += 1
             real_ok += f.status == "ok"
@@ -82,7 +87,7 @@ def score_scene(pair):
     exact = locate_pair(pair.rig, pair.left, pair.right, [truth[j].box for j in want])
     ex_err = [abs(f.distance_m - truth[j].distance_m) / truth[j].distance_m
               for j, f in zip(want, exact) if f.status == "ok"]
-    return dict(want=len(want), found=len(hit), rows=len(res.trunks), real=real, errs=errs, n_ok=n_ok, real_ok=real_ok,
+    return dict(want=len(want), found=len(hit), own=len(own_hit), rows=len(res.trunks), real=real, errs=errs, n_ok=n_ok, real_ok=real_ok,
                 ex_ok=sum(f.status == "ok" for f in exact), ex_errs=ex_err)
 
 
@@ -102,8 +107,8 @@ def main(argv=None) -> int:
           f"{RANGE_M:g} m; per-scene median / worst, then pooled.\n")
     print("| rig | look | scenes | trunks | finder recall med / worst / pooled | precision of ok rows med / worst / "
           "pooled | precision of all rows pooled | finder mean dist. err. pooled (worst scene) "
-          "| exact boxes ok med / worst | exact mean / max err. |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "| finder's own estimate within 0.3 m, pooled | exact boxes ok med / worst | exact mean / max err. |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     verdict = []
     for rig_name in ("example", "cheap"):
         for look_name in ("default", "random"):
@@ -124,7 +129,7 @@ def main(argv=None) -> int:
             mean_e = float(np.mean(errs)) if errs else np.nan
             print(f"| {rig_name} | {look_name} | {n} | {W} | {pct(np.median(rec))} / {pct(min(rec))} / {pct(rec_p)} "
                   f"| {pct(np.median(prec))} / {pct(min(prec))} / {pct(prec_p)} | {pct(prec_all)} "
-                  f"| {pct(mean_e)} ({pct(worst_err)}) "
+                  f"| {pct(mean_e)} ({pct(worst_err)}) | {pct(sum(r['own'] for r in rows) / max(W, 1))} "
                   f"| {pct(np.median(ex_ok))} / {pct(min(ex_ok))} "
                   f"| {pct(np.mean(ex_err) if ex_err else np.nan)} / {pct(max(ex_err) if ex_err else np.nan)} |",
                   flush=True)
