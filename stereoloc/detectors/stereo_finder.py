@@ -42,9 +42,8 @@ import numpy as np
 
 from ..detection import Detection
 from ..errors import DetectorError, LocalisationError, ValidationError
-
-#: Gaps (m) between well-filled columns that do not split a trunk in two.
-MAX_GAP_M = 0.10
+from .trunk_candidates import (ColumnGray, column_gray, column_runs, evaluate, expected_rows, merge_narrow,
+                               suppress_overlaps)
 
 __all__ = ["StereoFinderConfig", "FoundTrunk", "FinderResult", "find_trunks", "StereoTrunkFinder"]
 
@@ -73,9 +72,10 @@ class StereoFinderConfig:
         Disparity resolution of the grid, px (about twice the SGBM noise).
     min_score : float
         Lowest score kept (score = coverage x fill, in [0, 1]).
-    ground : {"fit", "mount"}
-        Fit the ground plane per pair (falls back to the rig's mount when the fit fails), or
-        use the mount.
+    ground : {"auto", "mount"}
+        ``"auto"``: fit the ground plane per pair (falls back to the rig's mount when the fit
+        fails), as locate's ``--ground auto``; ``"mount"``: use the mount. ``"fit"`` is accepted
+        as an alias of ``"auto"`` (its old name) and stored as ``"auto"``.
     max_tilt_deg : float
         A fitted ground tilted more than this from the mount's is rejected (mount used).
     step_px : int
@@ -96,7 +96,7 @@ class StereoFinderConfig:
     slice_m: float = 0.05
     disparity_bin_px: float = 0.5
     min_score: float = 0.25
-    ground: str = "fit"
+    ground: str = "auto"
     max_tilt_deg: float = 25.0
     step_px: int = 1
     max_top_m: float = 2.5
@@ -124,8 +124,10 @@ class StereoFinderConfig:
             raise ValidationError(f"must be >= 0, got {self.min_texture_grey_px}", field="min_texture_grey_px")
         if not self.disparity_bin_px > 0:
             raise ValidationError(f"must be > 0, got {self.disparity_bin_px}", field="disparity_bin_px")
-        if self.ground not in ("fit", "mount"):
-            raise ValidationError(f"must be 'fit' or 'mount', got {self.ground!r}", field="ground")
+        if self.ground == "fit":                 # the old name of "auto"
+            object.__setattr__(self, "ground", "auto")
+        if self.ground not in ("auto", "mount"):
+            raise ValidationError(f"must be 'auto' or 'mount', got {self.ground!r}", field="ground")
         if int(self.step_px) != self.step_px or self.step_px < 1:
             raise ValidationError(f"must be an integer >= 1, got {self.step_px}", field="step_px")
 
@@ -223,7 +225,7 @@ def _ground_model(rect, disp, rig, cfg, flags):
     from ..ground import fit_ground_plane, ground_from_mount, ground_points
 
     mount = rig.mount
-    if cfg.ground == "fit":
+    if cfg.ground == "auto":
         try:
             pts = ground_points(rect, disp, step=2, max_distance_m=cfg.max_distance_m)
             return fit_ground_plane(pts, prior_mount=mount, max_tilt_deg=cfg.max_tilt_deg)
@@ -320,7 +322,7 @@ def find_trunks(rig, left_bgr: np.ndarray, right_bgr: np.ndarray, config: Stereo
     grid = ndimage.uniform_filter1d(grid, size=3, axis=1, mode="constant") * 3.0
     d_centre = d_lo + (np.arange(n_d) + 0.5) * dbin
     # rows spanned by the band at disparity d: band height * fy / Z, with 1 / Z = (d + doffs) / (f B)
-    rows_expected = _expected_rows(d_centre, rect, hi - lo, s)
+    rows_expected = expected_rows(d_centre, rect, hi - lo, s)
     occupied = grid >= np.maximum(3.0, cfg.column_fill * rows_expected)[None, :]
     labels, n_lab = ndimage.label(occupied, structure=np.ones((3, 3), bool))
     if n_lab == 0:
@@ -334,8 +336,8 @@ def find_trunks(rig, left_bgr: np.ndarray, right_bgr: np.ndarray, config: Stereo
     n_slices = max(1, int(round((hi - lo) / cfg.slice_m)))
     block_fat_px = (preset.block_size - 1) / 2.0      # SGBM widens foreground by ~half a block
 
-    gray = _ColumnGray(_column_gray(rl), u0)
-    cands = []
+    gray = ColumnGray(column_gray(rl), u0, column_gray(rr))
+    cands, narrow = [], []
     for lab in range(n_lab):
         idx_all = order[starts[lab]:ends[lab]]
         if idx_all.size < 10:
@@ -343,16 +345,24 @@ def find_trunks(rig, left_bgr: np.ndarray, right_bgr: np.ndarray, config: Stereo
             continue
         # a cluster can hold several trunks bridged by stray disparities: split it into runs of
         # columns that are filled over the band's height at one disparity
-        for idx in _column_runs(idx_all, uB, dB, rect, cfg, s):
-            c = _evaluate(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray)
+        for idx in column_runs(idx_all, uB, dB, rect, cfg, s):
+            c = evaluate(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray)
             if diagnostics is not None:
                 diagnostics.append({k: v for k, v in c.items() if k != "v_band"})
             if c["reason"] != "trunk":
+                if c["reason"] == "width" and c["diameter"] < cfg.diameter_m[0]:
+                    narrow.append((idx, c))
                 _count(rejected, c["reason"])
                 continue
             cands.append(c)
+    # a trunk whose face has no texture (in shadow, smooth bark) leaves only its two silhouette
+    # edges in the band: two runs too narrow for a trunk, at one depth, a trunk's width apart
+    for c in merge_narrow(narrow, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray):
+        if diagnostics is not None:
+            diagnostics.append({k: v for k, v in c.items() if k != "v_band"})
+        cands.append(c)
 
-    cands = _suppress_overlaps(cands)
+    cands = suppress_overlaps(cands)
     trunks = []
     for c in cands:
         t = _trunk_from_candidate(c, rect, ground, cfg, p_G, h, u, d, s)
@@ -366,14 +376,6 @@ def find_trunks(rig, left_bgr: np.ndarray, right_bgr: np.ndarray, config: Stereo
 
 def _count(rejected: dict, reason: str) -> None:
     rejected[reason] = rejected.get(reason, 0) + 1
-
-
-@dataclass(frozen=True, eq=False)
-class _ColumnGray:
-    """The grey canvas and the rectified column of its first column."""
-
-    image: np.ndarray
-    u0: int
 
 
 @lru_cache(maxsize=8)
@@ -412,151 +414,6 @@ def _original_extent_u(rect) -> tuple[float, float]:
         return 0.0, float(W)
     # no wider than half an image on either side (a fisheye's rectified border runs away)
     return max(float(r[:, 0].min()), -0.5 * W), min(float(r[:, 0].max()), 1.5 * W)
-
-
-def _column_gray(rect_left: np.ndarray) -> np.ndarray:
-    from ..disparity import to_gray
-
-    return to_gray(rect_left).astype(np.float32)
-
-
-def _expected_rows(d, rect, height_m, s):
-    """Rows a vertical surface ``height_m`` tall spans at disparity ``d`` (every ``s``-th row)."""
-    return height_m * rect.fy_px * (np.asarray(d, float) + rect.doffs_px) / rect.fB_px_m / s
-
-
-def _column_runs(idx, uB, dB, rect, cfg, s, *, min_fill=0.5):
-    """Split a cluster's points into runs of contiguous, well-filled columns of one disparity."""
-    lo, hi = cfg.band_m
-    u = uB[idx]
-    cols = np.unique(u)
-    col_of = np.searchsorted(cols, u)
-    n = np.bincount(col_of, minlength=cols.size)
-    dmed = np.array([np.median(dB[idx][col_of == k]) for k in range(cols.size)])
-    good = n >= min_fill * _expected_rows(dmed, rect, hi - lo, s)
-    runs, cur = [], []
-    for k in range(cols.size):
-        if not good[k]:
-            continue
-        if cur:
-            prev = cur[-1]
-            # against the whole run so far: SGBM ramps the disparity smoothly between two
-            # trunks of a row, which a column-to-column test would follow from one to the other
-            jump = abs(dmed[k] - np.median(dmed[cur]))
-            # a gap narrower than MAX_GAP_M (smooth bark without texture, a highlight) does
-            # not split a trunk; a change of disparity does
-            gap_px = max(2 * s, MAX_GAP_M * rect.fx_px * (dmed[k] + rect.doffs_px) / rect.fB_px_m)
-            if cols[k] - cols[prev] > gap_px or jump > max(2 * cfg.disparity_bin_px, 0.06 * dmed[k]):
-                runs.append(cur)
-                cur = []
-        cur.append(k)
-    if cur:
-        runs.append(cur)
-    out = []
-    for run in runs:
-        if len(run) < 2:
-            continue
-        d_run = float(np.median(dmed[run]))
-        tol = max(2 * cfg.disparity_bin_px, 0.06 * d_run)
-        m = np.isin(col_of, run) & (np.abs(dB[idx] - d_run) <= tol)
-        if m.sum() >= 10:
-            out.append(idx[m])
-    return out
-
-
-def _refine_edges(canvas: "_ColumnGray", u_left, u_right, v0, v1, search_px):
-    """Silhouette edges from the step in the column means of the rectified image (rows v0..v1).
-
-    Returns the first and last trunk column; each side keeps its estimate when no clear step
-    (>= 2 grey levels) is found within ``search_px``.
-    """
-    gray, off = canvas.image, canvas.u0
-    u_left, u_right = u_left - off, u_right - off        # canvas columns
-    H, W = gray.shape
-    r0, r1 = int(max(0, np.floor(v0))), int(min(H, np.ceil(v1) + 1))
-    c0 = int(max(1, np.floor(u_left - search_px)))
-    c1 = int(min(W - 1, np.ceil(u_right + search_px) + 1))
-    if r1 - r0 < 3 or c1 - c0 < 3:
-        return u_left + off, u_right + off
-    m = gray[r0:r1, c0 - 1:c1 + 1].mean(axis=0)      # m[i] is column c0 - 1 + i
-    step = np.abs(np.diff(m))                         # step[i] between columns c0-1+i and c0+i
-
-    def best(centre, first_col):
-        lo_c = int(max(c0, np.floor(centre - search_px)))
-        hi_c = int(min(c1 - 1, np.ceil(centre + search_px)))
-        if hi_c < lo_c:
-            return None
-        ks = np.arange(lo_c, hi_c + 1)
-        # edge before column k (left side: trunk starts at k) / after column k (right: ends at k)
-        e = step[ks - c0] if first_col else step[ks - c0 + 1]
-        j = int(np.argmax(e))
-        return float(ks[j]) if e[j] >= 2.0 else None
-
-    L = best(u_left, True)
-    R = best(u_right, False)
-    uL = L if L is not None else u_left
-    uR = R if R is not None else u_right
-    if uR < uL:
-        return u_left + off, u_right + off
-    return uL + off, uR + off
-
-
-def _evaluate(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray) -> dict:
-    lo, hi = cfg.band_m
-    uc, vc, dc, hc = uB[idx], vB[idx], dB[idx], hB[idx]
-    sl = np.clip(((hc - lo) / (hi - lo) * n_slices).astype(int), 0, n_slices - 1)
-    counts = np.bincount(sl, minlength=n_slices).astype(float)
-    # depth from the upper half of the band: grass and weeds in front of the base would pull a
-    # median over the whole band towards the camera
-    upper = sl >= n_slices // 2
-    d_med = float(np.median(dc[upper])) if upper.sum() >= 5 else float(np.median(dc))
-    Z = float(rect.depth_from_disparity(d_med))
-    u_left = float(uc.min()) + block_fat_px
-    u_right = float(uc.max()) + (s - 1) - block_fat_px
-    if u_right < u_left:
-        u_left = u_right = 0.5 * (u_left + u_right)
-    uL, uR = _refine_edges(gray, u_left, u_right, float(vc.min()), float(vc.max()),
-                           search_px=block_fat_px + 2)
-    if uR - uL >= 0.6 * (u_right - u_left):       # a step inside the trunk is not its edge
-        u_left, u_right = uL, uR
-    width_px = u_right - u_left + 1.0
-    cols = max(1.0, width_px / s)
-    rows_per_slice = cfg.slice_m * rect.fy_px / Z / s
-    covered = counts >= np.maximum(2.0, 0.2 * rows_per_slice * cols)
-    coverage = float(covered.mean())
-    diameter = width_px * Z / rect.fx_px
-    fill = float(idx.size / max(1.0, cols * rows_per_slice * n_slices))
-    score = coverage * min(1.0, fill)
-    if not covered[-1]:
-        reason = "below_band_top"
-    elif coverage < cfg.min_coverage:
-        reason = "low_coverage"
-    elif not (cfg.diameter_m[0] <= diameter <= cfg.diameter_m[1]):
-        reason = "width"
-    elif score < cfg.min_score:
-        reason = "low_score"
-    else:
-        reason = "trunk"
-    return dict(u_left=u_left, u_right=u_right, d=d_med, Z=Z, diameter=diameter, coverage=coverage,
-                fill=min(fill, 1.0), n=int(idx.size), score=score, v_band=float(np.median(vc)),
-                reason=reason)
-
-
-def _suppress_overlaps(cands):
-    """Of clusters that share columns at nearly the same depth keep the best (a trunk split in
-    two by a gap in its disparities)."""
-    cands = sorted(cands, key=lambda c: -c["score"])
-    kept = []
-    for c in cands:
-        clash = False
-        for k in kept:
-            overlap = min(c["u_right"], k["u_right"]) - max(c["u_left"], k["u_left"])
-            if overlap > 0 and abs(c["Z"] - k["Z"]) < max(0.3, 0.05 * k["Z"]):
-                clash = True
-                break
-        if not clash:
-            kept.append(c)
-    return kept
 
 
 def _trunk_from_candidate(c, rect, ground, cfg, p_G, h, u_all, d_all, s):
