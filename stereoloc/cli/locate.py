@@ -34,6 +34,9 @@ Example:
   stereoloc locate --rig rig.yaml --left L.png --right R.png --boxes L.txt -o t.json --format json \\
       --annotate annotated.png --ply cloud.ply --ground auto
   stereoloc locate --rig rig.yaml --pairs frames/ --boxes labels/ -o trunks.csv --annotate annotated/
+  stereoloc locate --rig rig.yaml --pairs frames/ --boxes labels/ -o trunks.parquet --workers 2
+  stereoloc locate --rig rig.yaml --pairs /shared/run/ --boxes /shared/labels/ -o /shared/out/ \\
+      --format parquet --scheduler tcp://10.0.0.5:8786 --resume
   stereoloc locate --rig rig.yaml --sbs run.mp4 --detector model.onnx -o trunks.csv"""
 
 
@@ -85,8 +88,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                      help="keep only these classes (names from the model, or ids), as in detect; "
                           "a comma-separated list works too")
     box.add_argument("--layout", metavar="NAME", help="ONNX output layout, when it cannot be detected")
-    p.add_argument("-o", "--output", required=True, metavar="FILE", help="trunk table (CSV or JSON)")
-    p.add_argument("--format", choices=("csv", "json"), default=None,
+    p.add_argument("-o", "--output", required=True, metavar="FILE|DIR/",
+                   help="trunk table (.csv, .json or .parquet), or with --format parquet a folder "
+                        "DIR/ of part files, one per chunk of pairs (resumable)")
+    p.add_argument("--format", choices=("csv", "json", "parquet"), default=None,
                    help="output format (default: from the -o suffix, else csv)")
     p.add_argument("--annotate", metavar="PNG|DIR",
                    help="annotated left image (a folder in batch mode: one PNG per pair)")
@@ -104,12 +109,18 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     t.add_argument("--max-distance-m", type=float, default=40.0, help="farthest working distance (default: 40)")
     t.add_argument("--box-sigma-px", type=float, default=None,
                    help="standard deviation of the box edges for the uncertainty (default: 0.5)")
+    b = p.add_argument_group("batch (--pairs, --sbs folder; docs/scale-out.md)")
+    b.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="local worker processes (default: the machine's cores; 1: one core, no prefetching)")
+    b.add_argument("--scheduler", metavar="ADDRESS",
+                   help="send the chunks to a running Dask cluster, e.g. tcp://10.0.0.5:8786 "
+                        "(image paths must be visible to its workers)")
+    b.add_argument("--chunk-size", type=int, default=None, metavar="PAIRS",
+                   help="pairs per task and per part file (default: 16)")
+    b.add_argument("--resume", action="store_true",
+                   help="with -o DIR/ --format parquet: keep the parts already written, do the rest")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
-
-
-class _PairFailure(Exception):
-    pass
 
 
 def _mount(args, rig):
@@ -136,29 +147,15 @@ def _box_file_for(folder: Path, stem: str) -> Path | None:
     return None
 
 
-def _split_sbs(image):
-    try:
-        from ..io.pairs import split_sbs
-    except ImportError:
-        split_sbs = None
-    if split_sbs is not None:
-        return split_sbs(image)
-    w = image.shape[1]
-    return image[:, : w // 2], image[:, w // 2: 2 * (w // 2)]
-
-
-def _iter_sources(args):
-    """Yield (name, loader) where loader() -> (left, right, left_path_or_None)."""
-    from ..errors import FileFormatError, ValidationError
-    from ..io.images import IMAGE_SUFFIXES, read_image
+def _batch_items(args):
+    """``(name, left_path, right_path)`` of every pair (``right_path`` None: a side-by-side image),
+    or None for a side-by-side video (decoded in this process, frame by frame)."""
+    from ..errors import FileFormatError
+    from ..io.images import IMAGE_SUFFIXES
 
     # run() has checked that exactly one of --left, --pairs, --sbs is given
     if args.left:
-        if not args.right:
-            raise ValidationError("--left needs --right", field="--right")
-        lp, rp = Path(args.left), Path(args.right)
-        yield lp.name, (lambda: (read_image(lp), read_image(rp), lp))
-        return
+        return [(Path(args.left).name, str(args.left), str(args.right))]
     if args.pairs:
         from ..io.pairs import find_pairs
 
@@ -167,55 +164,27 @@ def _iter_sources(args):
             raise FileFormatError("no left/right image pairs found", source=args.pairs)
         for name in pl.unpaired:
             print(f"stereoloc: note: {name}: no partner image; skipped", file=sys.stderr)
-        for lp, rp in pl.pairs:
-            yield Path(lp).name, (lambda lp=lp, rp=rp: (read_image(lp), read_image(rp), Path(lp)))
-        return
+        return [(Path(lp).name, str(lp), str(rp)) for lp, rp in pl.pairs]
     sp = Path(args.sbs)
     if sp.is_dir():
         files = sorted(f for f in sp.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
         if not files:
             raise FileFormatError("no images in the folder", source=sp)
-        for f in files:
-            def load(f=f):
-                a, b = _split_sbs(read_image(f))
-                return a, b, None
-            yield f.name, load
-        return
+        return [(f.name, str(f), None) for f in files]
     if not sp.exists():
         raise FileFormatError("no such file", source=sp)
     if sp.suffix.lower() in IMAGE_SUFFIXES:
-        def load1():
-            a, b = _split_sbs(read_image(sp))
-            return a, b, None
-        yield sp.name, load1
-        return
-    try:
-        from ..io.pairs import iter_sbs_video
-    except ImportError:
-        iter_sbs_video = None
-    if iter_sbs_video is not None:
-        for item in iter_sbs_video(sp):
-            k, left, right = item[0], item[-2], item[-1]
-            yield f"{sp.stem}_{k:06d}", (lambda l=left, r=right: (l, r, None))
-        return
-    import cv2
+        return [(sp.name, str(sp), None)]
+    return None
 
-    cap = cv2.VideoCapture(str(sp))
-    if not cap.isOpened():
-        raise FileFormatError("not a readable video or image", source=sp)
-    k = 0
-    try:
-        while True:
-            ok, frame = cap.read()
-            if not ok:
-                break
-            a, b = _split_sbs(frame)
-            yield f"{sp.stem}_{k:06d}", (lambda l=a, r=b: (l, r, None))
-            k += 1
-    finally:
-        cap.release()
-    if k == 0:
-        raise FileFormatError("the video has no frames", source=sp)
+
+def _video_frames(path):
+    """``(name, left, right)`` of each frame of a side-by-side video."""
+    from ..io.pairs import iter_sbs_video
+
+    sp = Path(path)
+    for k, _t, left, right in iter_sbs_video(sp):
+        yield f"{sp.stem}_{k:06d}", left, right
 
 
 def write_ply(path, points, colors) -> Path:
@@ -239,25 +208,148 @@ def write_ply(path, points, colors) -> Path:
     return p
 
 
+def _output_plan(args):
+    """``(format, dataset)``: dataset is a folder of Parquet parts (``-o DIR/ --format parquet``)."""
+    from ..errors import ValidationError
+    from ..io.trunks import trunk_format
+
+    out = str(args.output)
+    is_dir = out.endswith(("/", "\\")) or Path(out).is_dir()
+    fmt = trunk_format(out, args.format) if not is_dir else (args.format or "parquet")
+    if is_dir and fmt != "parquet":
+        raise ValidationError(f"-o {out} is a folder: a folder of part files needs --format parquet",
+                              field="--format")
+    if args.resume and not is_dir:
+        raise ValidationError("--resume needs a folder output: -o DIR/ --format parquet", field="--resume")
+    return fmt, is_dir
+
+
+def _parts_to_do(args, chunks):
+    """The chunks still to compute in the dataset folder, and the failures its parts recorded."""
+    from ..errors import FileFormatError, ValidationError
+    from ..io.trunks_parquet import list_parts, part_failures, part_name
+
+    have = list_parts(args.output)
+    if have and not args.resume:
+        raise ValidationError(f"{args.output} already holds {len(have)} part files: give --resume "
+                              "to finish that run, or a new folder", field="--resume")
+    wanted = {part_name(c.index, c.key): c for c in chunks}
+    alien = sorted(set(have) - set(wanted))
+    if alien:
+        raise FileFormatError(f"{alien[0]} is not a part of this input (other pairs or --chunk-size); "
+                              "use a new folder", source=args.output)
+    failures = [f for name in sorted(have) for f in part_failures(have[name])]
+    return [c for n, c in wanted.items() if n not in have], failures, len(have)
+
+
+def _job(args, rig, mount, opts, method, boxes_path, n_pairs):
+    """The LocateJob of this command line, and the workers it runs on."""
+    import uuid
+
+    from ..batch import compute_threads, default_workers
+    from ..errors import ValidationError
+    from .locate_job import DetectorSpec, LocateJob
+
+    workers = default_workers() if args.workers is None else args.workers
+    if workers < 1:
+        raise ValidationError(f"must be >= 1, got {workers}", field="--workers")
+    threads = 1 if workers == 1 else compute_threads(workers)    # --workers 1: one core
+    det = None
+    if boxes_path is None:
+        classes = parse_classes(args.classes)
+        det = DetectorSpec(args.detector or "stereo", args.conf, args.iou,
+                           tuple(classes) if classes else None, args.layout)
+    # decoding straight to grey halves the JPEG cost; locate itself only uses grey (it converts
+    # colour after sampling). Colour stays for drawings, point clouds and detectors.
+    grey = boxes_path is not None and not args.annotate and not args.ply
+    local = args.scheduler is None
+    workers = min(workers, max(1, n_pairs)) if local else workers
+    threads = threads if local else 1          # a Dask worker runs one task per thread
+    return LocateJob(token=uuid.uuid4().hex, rig=rig, method=method, ground=args.ground, mount=mount,
+                     options=opts, boxes=str(boxes_path) if boxes_path is not None else None,
+                     detector=det, grey=grey, annotate=args.annotate, ply=args.ply,
+                     batch=bool(args.pairs or args.sbs), threads=threads,
+                     prefetch=(workers > 1 or not local)), workers
+
+
+def _progress(args, total):
+    if args.no_progress:
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return None
+    return tqdm(total=total, unit="pair", desc="locate", file=sys.stderr, disable=None, leave=False)
+
+
+def _run_video(job, args):
+    """A side-by-side video: frames decoded here, located one after another."""
+    from ..errors import StereolocError
+
+    rect, det = job._state()
+    fixes, failures, n = [], [], 0
+    bar = _progress(args, None)
+    for name, left, right in _video_frames(args.sbs):
+        n += 1
+        try:
+            fixes.extend(job.locate(rect, det, name, left, right, None))
+        except StereolocError as e:
+            failures.append((name, str(e)))
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    if n == 0:
+        raise StereolocError("the video has no frames", source=args.sbs)
+    return fixes, failures, n
+
+
+def _run_batch(job, args, items, workers, dataset):
+    """Chunks through :func:`stereoloc.batch.run_chunks`; returns (fixes, failures, n_pairs, kept)."""
+    from ..batch import DEFAULT_CHUNK_SIZE, make_chunks, run_chunks
+    from ..io.trunks_parquet import write_part
+
+    chunks = make_chunks(items, [it[0] for it in items], args.chunk_size or DEFAULT_CHUNK_SIZE)
+    failures, kept = [], 0
+    if dataset:
+        chunks, failures, kept = _parts_to_do(args, chunks)
+    bar = _progress(args, sum(len(c) for c in chunks))
+    done = {}
+    try:
+        for chunk, res in run_chunks(job, chunks, workers=workers, scheduler=args.scheduler,
+                                     on_done=(lambda c: bar.update(len(c))) if bar else None):
+            if dataset:        # written as it completes: a killed run keeps every finished chunk
+                write_part(args.output, chunk.index, chunk.key, res.fixes, res.failures)
+            done[chunk.index] = res
+    finally:
+        if bar is not None:
+            bar.close()
+    fixes = [f for i in sorted(done) for f in done[i].fixes]
+    failures += [f for i in sorted(done) for f in done[i].failures]
+    return fixes, failures, len(items), kept
+
+
 def run(args) -> int:
     from collections import Counter
 
     from ..errors import StereolocError, ValidationError
-    from ..io.images import write_image
     from ..io.rigfiles import load_rig
     from ..io.trunks import write_trunks
-    from ..localisation import DEFAULT_METHOD, METHODS, LocateOptions, locate_pair
-    from ..plots.annotate import annotate_image
-    from ..rectification import rectify
+    from ..localisation import DEFAULT_METHOD, METHODS, LocateOptions
 
     if sum(bool(getattr(args, m)) for m in ("left", "pairs", "sbs")) != 1:
         raise ValidationError("give exactly one of --left/--right, --pairs or --sbs", field="--left")
+    if args.left and not args.right:
+        raise ValidationError("--left needs --right", field="--right")
     method = args.method or DEFAULT_METHOD
     if method not in METHODS:
         raise ValidationError(f"unknown method {method!r}; choose from {', '.join(METHODS)}",
                               field="--method")
     if args.boxes and args.detector:
         raise ValidationError("give --boxes or --detector, not both", field="--detector")
+    if args.chunk_size is not None and args.chunk_size < 1:
+        raise ValidationError(f"must be >= 1, got {args.chunk_size}", field="--chunk-size")
+    fmt, dataset = _output_plan(args)
     rig = load_rig(args.rig)
     mount = _mount(args, rig)
     opt_kw = dict(min_distance_m=args.min_distance_m, max_distance_m=args.max_distance_m)
@@ -271,79 +363,33 @@ def run(args) -> int:
     if boxes_path is not None and batch and not boxes_path.is_dir():
         raise ValidationError("in batch mode --boxes must be a folder with one box file per left image",
                               field="--boxes")
+    items = _batch_items(args)
+    job, workers = _job(args, rig, mount, opts, method, boxes_path, len(items) if items else 1)
+    if job.detector is not None:
+        job._state()               # a bad model file is a file-level fault, said before any work
+    kept = 0
+    if items is None:
+        import dataclasses
 
-    detector = None
-    if boxes_path is None:
-        spec = args.detector or "stereo"
-        from ..detectors import load_detector
+        job = dataclasses.replace(job, threads=max(job.threads, 1), prefetch=False)
+        fixes, failures, n_pairs = _run_video(job, args)
+        if dataset:
+            from ..batch import make_chunks
+            from ..io.trunks_parquet import write_part
 
-        classes = parse_classes(args.classes)
-        detector = load_detector(spec, rig=rig, conf=args.conf, iou=args.iou, classes=classes,
-                                 layout=args.layout)
-
-    rect = None
-    all_fixes, failures, n_pairs = [], [], 0
-    from ..io.images import IMAGE_SUFFIXES
-
-    is_video = bool(args.sbs) and Path(args.sbs).is_file() and Path(args.sbs).suffix.lower() not in IMAGE_SUFFIXES
-    sources = _iter_sources(args) if is_video else list(_iter_sources(args))
-    progress = None
-    if not args.no_progress:
-        try:
-            from tqdm import tqdm
-
-            progress = tqdm(total=len(sources) if isinstance(sources, list) else None, unit="pair",
-                            desc="locate", file=sys.stderr, disable=None, leave=False)
-        except ImportError:
-            progress = None
-    for name, load in sources:
-        n_pairs += 1
-        try:
-            left, right, left_path = load()
-            if rect is None:
-                rect = rectify(rig)
-            if boxes_path is not None:
-                bfile = boxes_path
-                if boxes_path.is_dir():
-                    stem = Path(name).stem
-                    bfile = _box_file_for(boxes_path, stem)
-                    if bfile is None:
-                        raise StereolocError(f"no box file named {stem}.xml/.txt/.json/.csv",
-                                             source=boxes_path)
-                # (an image of the wrong size for the rig is locate_pair's error, said first)
-                dets = _read_box_file(bfile, left, left_path,
-                                      check_size=(left.shape[1], left.shape[0]) == rig.image_size.as_tuple())
-            else:
-                dets = list(detector.detect_pair(left, right))
-            fixes = locate_pair(rig, left, right, dets, method=method, ground=args.ground, rect=rect,
-                                image_name=name, mount=mount, options=opts)
-            all_fixes.extend(fixes)
-            if args.annotate:
-                out = Path(args.annotate)
-                target = (out / (Path(name).stem + ".png")) if batch else out
-                write_image(target, annotate_image(left, dets, fixes))
-            if args.ply:
-                from ..localisation import point_cloud
-
-                pts, cols = point_cloud(rect, left, right)
-                out = Path(args.ply)
-                write_ply((out / (Path(name).stem + ".ply")) if batch else out, pts, cols)
-        except StereolocError as e:
-            if not batch:
-                raise
-            failures.append((name, str(e)))
-            print(f"stereoloc: pair failed: {name}: {e}", file=sys.stderr)
-        finally:
-            if progress is not None:
-                progress.update(1)
-    if progress is not None:
-        progress.close()
-    out = write_trunks(args.output, all_fixes, format=args.format)
-    counts = Counter(f.status for f in all_fixes)
+            c = make_chunks([0], [args.sbs], 1)[0]
+            write_part(args.output, 0, c.key, fixes, failures)
+    else:
+        fixes, failures, n_pairs, kept = _run_batch(job, args, items, workers, dataset)
+    for name, msg in failures:
+        print(f"stereoloc: pair failed: {name}: {msg}", file=sys.stderr)
+    out = Path(args.output) if dataset else write_trunks(args.output, fixes, format=fmt)
+    counts = Counter(f.status for f in fixes)
     summary = ", ".join(f"{counts[s]} {s}" for s in ("ok", "no_depth", "out_of_range", "bad_box") if counts[s])
-    what = f"{len(all_fixes)} trunk{'s' if len(all_fixes) != 1 else ''}" + (f": {summary}" if summary else "")
+    what = f"{len(fixes)} trunk{'s' if len(fixes) != 1 else ''}" + (f": {summary}" if summary else "")
     pairs_txt = f" from {n_pairs - len(failures)} of {n_pairs} pairs" if batch else ""
-    print(f"wrote {out} ({what}{pairs_txt})")
+    kept_txt = f"; {kept} part files kept from before" if kept else ""
+    print(f"wrote {out} ({what}{pairs_txt}{kept_txt})")
     if args.annotate:
         print(f"wrote {args.annotate}")
     if args.ply:

@@ -37,7 +37,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("navline", help=HELP, description=DESCRIPTION, epilog=EPILOG,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--trunks", required=True, metavar="TRUNKS",
-                   help="trunks.csv or .json from `stereoloc locate`")
+                   help="trunks.csv, .json or .parquet from `stereoloc locate`")
     p.add_argument("--method", choices=("ground", "image", "mono"), default="ground",
                    help="ground: metres in G (default); image: the seed's pixel method; mono: "
                         "bottom-midpoints on a flat ground (needs --rig)")
@@ -112,7 +112,10 @@ def run(args) -> int:
     if args.classify == "side" and args.method == "image":
         raise ValidationError("the side of the camera needs ground positions; use kmeans or "
                               "reference with --method image", field="--classify")
-    table = navfiles.read_trunk_points(args.trunks)
+    from ..io.trunks import csv_view
+
+    with csv_view(args.trunks) as trunks_path:          # Parquet -> a CSV copy for the reader
+        table = navfiles.read_trunk_points(trunks_path)
     if args.method == "mono":
         from ..io.rigfiles import load_rig
 

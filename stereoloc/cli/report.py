@@ -30,7 +30,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("report", help=HELP, description=DESCRIPTION, epilog=EPILOG,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--measured", required=True, metavar="FILE",
-                   help="measured trunks: locate's CSV/JSON, or a CSV with x_m, z_m[, id, image, distance_m]")
+                   help="measured trunks: locate's CSV/JSON/Parquet, or a CSV with x_m, z_m[, id, image, distance_m]")
     p.add_argument("--truth", required=True, metavar="FILE",
                    help="surveyed trunks: CSV or YAML (docs/field-protocol.md)")
     p.add_argument("--match", choices=("position", "id"), default="position",
@@ -94,7 +94,10 @@ def run(args) -> int:
     if truth.skipped:
         print(f"stereoloc: note: {args.truth}: {truth.skipped} rows with labelled = false left out "
               f"({len(truth.trunks)} surveyed trunks)", file=sys.stderr)
-    measured = read_measured(args.measured)
+    from ..io.trunks import csv_view
+
+    with csv_view(args.measured) as measured_path:      # Parquet -> a CSV copy for read_measured
+        measured = read_measured(measured_path)
     report = evaluate(truth.trunks, measured, match_mode=args.match, gate_m=args.gate_m,
                       bin_m=args.bin_m, focal_px=focal_px, baseline_m=baseline_m,
                       sigma_disparity_px=args.sigma_disparity_px)

@@ -7,26 +7,31 @@ Columns, in order::
 
 Unknown values (NaN) are EMPTY cells in CSV and ``null`` in JSON (never ``NaN``); both read back
 as NaN. JSON is
-``{"schema_version": 1, "columns": [...], "trunks": [{...}, ...]}``. Writes are atomic.
+``{"schema_version": 1, "columns": [...], "trunks": [{...}, ...]}``. Parquet (``.parquet``, or a
+folder of part files written by ``locate -o DIR/ --format parquet``) has the same columns in the
+same order, float64 with NaN (:mod:`stereoloc.io.trunks_parquet`). Writes are atomic.
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
 import math
 import os
+import tempfile
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Iterable, Iterator, Sequence
 
 from ..errors import FileFormatError
 from ..localisation import FIELDS, STATUSES, TrunkFix
 from .atomic import write_text_atomic
 from .jsonio import dumps
 
-__all__ = ["write_trunks", "read_trunks", "trunks_to_csv", "TRUNK_FORMATS", "SCHEMA_VERSION"]
+__all__ = ["write_trunks", "read_trunks", "trunks_to_csv", "trunk_format", "csv_view",
+           "TRUNK_FORMATS", "SCHEMA_VERSION"]
 
-TRUNK_FORMATS = ("csv", "json")
+TRUNK_FORMATS = ("csv", "json", "parquet")
 SCHEMA_VERSION = 1
 _TEXT = {"image", "status", "flags"}
 _INT = {"det_id"}
@@ -54,18 +59,31 @@ def trunks_to_csv(fixes: Iterable[TrunkFix]) -> str:
 
 
 def write_trunks(path: str | os.PathLike, fixes: Sequence[TrunkFix], format: str | None = None) -> Path:
-    """Write ``fixes`` to ``path`` as ``format`` ("csv" or "json"; default from the suffix)."""
+    """Write ``fixes`` to ``path`` as ``format`` ("csv", "json" or "parquet"; default from the
+    suffix, else csv)."""
     p = Path(path)
-    fmt = (format or ("json" if p.suffix.lower() == ".json" else "csv")).lower()
-    if fmt not in TRUNK_FORMATS:
-        raise FileFormatError(f"unknown trunk table format {fmt!r}; use csv or json", source=p,
-                              field="format")
+    fmt = trunk_format(p, format)
     fixes = list(fixes)
+    if fmt == "parquet":
+        from .trunks_parquet import write_trunks_parquet
+
+        return write_trunks_parquet(p, fixes)
     if fmt == "csv":
         return write_text_atomic(p, trunks_to_csv(fixes))
     doc = {"schema_version": SCHEMA_VERSION, "columns": list(FIELDS),
            "trunks": [{n: getattr(f, n) for n in FIELDS} for f in fixes]}
     return write_text_atomic(p, dumps(doc))
+
+
+def trunk_format(path: str | os.PathLike, format: str | None = None) -> str:
+    """The table format of ``path``: ``format`` if given, else from the suffix (.json, .parquet),
+    else csv."""
+    suffix = Path(path).suffix.lower()
+    fmt = (format or {".json": "json", ".parquet": "parquet"}.get(suffix, "csv")).lower()
+    if fmt not in TRUNK_FORMATS:
+        raise FileFormatError(f"unknown trunk table format {fmt!r}; use csv, json or parquet",
+                              source=Path(path), field="format")
+    return fmt
 
 
 def _parse(name: str, raw, source, line) -> object:
@@ -93,8 +111,15 @@ def _fix(rec: dict, source, line) -> TrunkFix:
 
 
 def read_trunks(path: str | os.PathLike) -> list[TrunkFix]:
-    """Read a trunk table written by :func:`write_trunks` (CSV or JSON, by content)."""
+    """Read a trunk table written by :func:`write_trunks` (CSV or JSON by content; Parquet by
+    the ``.parquet`` suffix or a folder of part files)."""
     p = Path(path)
+    from .trunks_parquet import is_parquet_path
+
+    if is_parquet_path(p):
+        from .trunks_parquet import read_trunks_parquet
+
+        return read_trunks_parquet(p)
     if not p.is_file():
         raise FileFormatError("no such file", source=p)
     try:
@@ -114,3 +139,20 @@ def read_trunks(path: str | os.PathLike) -> list[TrunkFix]:
     if reader.fieldnames is None:
         raise FileFormatError("empty file (no header)", source=p)
     return [_fix(r, p, i + 2) for i, r in enumerate(reader)]
+
+
+@contextlib.contextmanager
+def csv_view(path: str | os.PathLike) -> Iterator[Path]:
+    """``path`` itself, or for a Parquet table/dataset a temporary CSV copy of it (written by
+    :func:`trunks_to_csv`), for readers that take CSV/JSON only (``report``, ``navline``)."""
+    from .trunks_parquet import is_parquet_path
+
+    p = Path(path)
+    if not is_parquet_path(p):
+        yield p
+        return
+    text = trunks_to_csv(read_trunks(p))
+    with tempfile.TemporaryDirectory(prefix="stereoloc-") as d:
+        tmp = Path(d) / (p.stem + ".csv")
+        tmp.write_text(text, encoding="utf-8")
+        yield tmp

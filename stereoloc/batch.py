@@ -1,0 +1,189 @@
+"""Running one job over many items (pairs, drives) on every local core or on a Dask cluster.
+
+The work is cut into :class:`Chunk` values of consecutive items: a chunk is one task, so the
+scheduler's per-task cost (about a millisecond in ``dask.distributed``) is paid once per
+``chunk_size`` items, not per item. Chunking depends only on the item names and the chunk size,
+never on the number of workers, so every run of the same input cuts the same chunks with the same
+keys (what ``--resume`` relies on).
+
+A *job* is a picklable callable ``job(chunk) -> result`` (a module-level class instance, so a
+Dask worker imports it by name). :func:`run_chunks` calls it:
+
+- ``workers == 1`` and no scheduler: in this process, one chunk after another (one core);
+- ``workers > 1``: a :class:`concurrent.futures.ProcessPoolExecutor` of ``workers`` processes;
+- ``scheduler="tcp://host:8786"``: :meth:`distributed.Client.map` on an existing cluster, with
+  ``retries`` (a task whose worker dies is recomputed elsewhere by the scheduler; one that raises
+  is retried ``retries`` times).
+
+All three yield ``(chunk, result)`` as chunks complete (the caller restores the order with
+``chunk.index``). Nothing here schedules work by hand: the pool or the Dask scheduler does.
+
+:func:`compute_threads` and :func:`set_compute_threads` size OpenCV's own thread pool so that
+``workers`` processes do not oversubscribe the cores.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass
+from typing import Callable, Iterator, Sequence
+
+from .errors import ValidationError
+
+__all__ = ["Chunk", "make_chunks", "default_workers", "compute_threads", "set_compute_threads",
+           "run_chunks", "DEFAULT_CHUNK_SIZE"]
+
+#: Items per chunk. At ~15 ms a pair a chunk is ~0.25 s of work: Dask's ~1-5 ms per task is
+#: under 2 %, and 96 pairs still make 6 tasks to balance over the workers.
+DEFAULT_CHUNK_SIZE = 16
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """Consecutive items of a batch: one task.
+
+    Attributes
+    ----------
+    index : int
+        Position of the chunk in the batch (0, 1, ...): results are put back in this order.
+    key : str
+        16 hex digits of a hash of the items' names: the same chunk of the same input has the
+        same key in every run.
+    items : tuple
+        The items (picklable; e.g. ``(name, left_path, right_path)``).
+    """
+
+    index: int
+    key: str
+    items: tuple
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+
+def make_chunks(items: Sequence, names: Sequence[str], chunk_size: int = DEFAULT_CHUNK_SIZE) -> list[Chunk]:
+    """Cut ``items`` (with their ``names``, same length) into chunks of ``chunk_size``."""
+    if not (isinstance(chunk_size, int) and chunk_size >= 1):
+        raise ValidationError(f"must be an integer >= 1, got {chunk_size!r}", field="chunk_size")
+    if len(items) != len(names):
+        raise ValidationError(f"{len(items)} items but {len(names)} names", field="names")
+    out = []
+    for k, i0 in enumerate(range(0, len(items), chunk_size)):
+        h = hashlib.sha1("\0".join(str(n) for n in names[i0:i0 + chunk_size]).encode("utf-8"))
+        out.append(Chunk(k, h.hexdigest()[:16], tuple(items[i0:i0 + chunk_size])))
+    return out
+
+
+def default_workers() -> int:
+    """The cores this process may run on (``os.sched_getaffinity``, else ``os.cpu_count``)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def compute_threads(workers: int) -> int:
+    """OpenCV threads per worker process: the cores shared out, at least 1."""
+    return max(1, default_workers() // max(1, int(workers)))
+
+
+def set_compute_threads(n: int) -> None:
+    """Set OpenCV's thread count in this process (a no-op when it is already ``n``)."""
+    import cv2
+
+    if cv2.getNumThreads() != n:
+        cv2.setNumThreads(int(n))
+
+
+def _init_worker(threads: int) -> None:
+    set_compute_threads(threads)
+
+
+def _check(workers, scheduler):
+    if not (isinstance(workers, int) and workers >= 1):
+        raise ValidationError(f"must be an integer >= 1, got {workers!r}", field="workers")
+    if scheduler is not None and not str(scheduler).strip():
+        raise ValidationError("empty scheduler address", field="scheduler")
+
+
+def run_chunks(job: Callable, chunks: Sequence[Chunk], *, workers: int | None = None,
+               scheduler: str | None = None, retries: int = 2,
+               on_done: Callable[[Chunk], None] | None = None) -> Iterator[tuple[Chunk, object]]:
+    """Run ``job`` on every chunk; yield ``(chunk, job(chunk))`` as chunks complete.
+
+    Parameters
+    ----------
+    job : picklable callable
+        ``job(chunk) -> result``; it sets its own OpenCV threads (see :func:`compute_threads`).
+    workers : int, optional
+        Local processes (default: :func:`default_workers`); ignored with ``scheduler``.
+    scheduler : str, optional
+        Address of a running ``dask.distributed`` scheduler (``tcp://10.0.0.5:8786``).
+    retries : int
+        Dask retries of a task that raised (a dead worker's tasks are recomputed anyway).
+    on_done : callable, optional
+        Called with each chunk as it completes (a progress bar).
+
+    An exception raised by ``job`` propagates (after the retries): a job reports per-item
+    failures in its result instead.
+    """
+    workers = default_workers() if workers is None else workers
+    _check(workers, scheduler)
+    chunks = list(chunks)
+    if not chunks:
+        return
+    if scheduler is not None:
+        yield from _run_dask(job, chunks, scheduler, retries, on_done)
+    elif workers == 1 or len(chunks) == 1:
+        for c in chunks:
+            r = job(c)
+            if on_done is not None:
+                on_done(c)
+            yield c, r
+    else:
+        yield from _run_pool(job, chunks, workers, on_done)
+
+
+def _run_pool(job, chunks, workers, on_done):
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    # forkserver/spawn: no fork of a process that may hold threads (tqdm, OpenCV's pool)
+    method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+    ctx = mp.get_context(method)
+    n = min(workers, len(chunks))
+    with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_worker,
+                             initargs=(compute_threads(n),)) as pool:
+        futures = {pool.submit(job, c): c for c in chunks}
+        try:
+            for fut in as_completed(futures):
+                c = futures[fut]
+                r = fut.result()
+                if on_done is not None:
+                    on_done(c)
+                yield c, r
+        finally:
+            for fut in futures:
+                fut.cancel()
+
+
+def _run_dask(job, chunks, address, retries, on_done):
+    from distributed import Client, as_completed
+
+    import uuid
+
+    run_id = uuid.uuid4().hex[:12]       # two runs (other options, same pairs) never share a key
+    with Client(address, set_as_default=False) as client:
+        futures = client.map(job, chunks, key=[f"stereoloc-{run_id}-{c.index}-{c.key}" for c in chunks],
+                             retries=retries, pure=False)
+        by_key = {f.key: c for f, c in zip(futures, chunks)}
+        try:
+            for fut in as_completed(futures):
+                c = by_key[fut.key]
+                r = fut.result()
+                if on_done is not None:
+                    on_done(c)
+                yield c, r
+                fut.release()
+        finally:
+            client.cancel(futures)

@@ -1,0 +1,177 @@
+"""``locate``'s output as Parquet: one file, or a dataset of part files (one per chunk of pairs).
+
+The columns are the CSV contract's (:data:`stereoloc.localisation.FIELDS`), in the same order:
+``image``, ``status`` and ``flags`` are strings, ``det_id`` is int64, every other column is
+float64 with NaN where unknown (Parquet has no "empty cell"; pandas and DuckDB read NaN back).
+
+A dataset is a folder of ``part-<index>-<key>.parquet`` files written atomically (temporary
+file + rename), so a folder never holds a half-written part: a killed run loses at most the
+chunks it was computing, and ``locate --resume`` skips the parts already there. Each part's
+key-value metadata records the chunk's key and the pairs of the chunk that failed, so a resumed
+run reports them again. :func:`stereoloc.io.trunks.read_trunks` reads a file or a dataset folder
+(parts in name order = chunk order).
+
+Only this module and :mod:`stereoloc.io.trunks` (which dispatches here) know the layout.
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+from pathlib import Path
+from typing import Sequence
+
+from ..errors import FileFormatError
+from ..localisation import FIELDS, STATUSES, TrunkFix
+from .atomic import atomic_path
+
+__all__ = ["write_trunks_parquet", "read_trunks_parquet", "write_part", "part_name", "list_parts",
+           "part_failures", "is_parquet_path", "PART_GLOB"]
+
+_TEXT = ("image", "status", "flags")
+_INT = ("det_id",)
+_META_KEY = b"stereoloc.part"
+PART_GLOB = "part-*.parquet"
+_PART_RE = re.compile(r"^part-(\d{6,})-([0-9a-f]+)\.parquet$")
+
+
+def _schema():
+    import pyarrow as pa
+
+    def typ(n):
+        return pa.string() if n in _TEXT else (pa.int64() if n in _INT else pa.float64())
+
+    return pa.schema([pa.field(n, typ(n), nullable=(n in _TEXT)) for n in FIELDS])
+
+
+def _table(fixes: Sequence[TrunkFix], meta: dict | None = None):
+    import pyarrow as pa
+
+    schema = _schema()
+    cols = {n: [getattr(f, n) for f in fixes] for n in FIELDS}
+    for n in FIELDS:
+        if n in _INT:
+            cols[n] = [int(v) for v in cols[n]]
+        elif n not in _TEXT:
+            cols[n] = [float(v) for v in cols[n]]       # NaN stays NaN (not null)
+        else:
+            cols[n] = [str(v) for v in cols[n]]
+    table = pa.Table.from_pydict(cols, schema=schema)
+    if meta is not None:
+        table = table.replace_schema_metadata({_META_KEY: json.dumps(meta).encode("utf-8")})
+    return table
+
+
+def is_parquet_path(path: str | os.PathLike) -> bool:
+    """True for a ``.parquet`` file name or a folder holding part files."""
+    p = Path(path)
+    if p.suffix.lower() == ".parquet":
+        return True
+    return p.is_dir() and any(p.glob(PART_GLOB))
+
+
+def write_trunks_parquet(path: str | os.PathLike, fixes: Sequence[TrunkFix],
+                         meta: dict | None = None) -> Path:
+    """Write ``fixes`` as one Parquet file, atomically."""
+    import pyarrow.parquet as pq
+
+    p = Path(path)
+    table = _table(list(fixes), meta)
+    with atomic_path(p) as tmp:
+        pq.write_table(table, str(tmp))
+    return p
+
+
+def part_name(index: int, key: str) -> str:
+    """File name of the part of chunk ``index`` with chunk key ``key`` (hex)."""
+    return f"part-{index:06d}-{key}.parquet"
+
+
+def write_part(folder: str | os.PathLike, index: int, key: str, fixes: Sequence[TrunkFix],
+               failures: Sequence[tuple[str, str]] = ()) -> Path:
+    """Write one chunk's rows as a part file of the dataset in ``folder`` (atomic).
+
+    ``failures``: ``(pair name, message)`` of the chunk's pairs that failed, kept in the part's
+    metadata so that a resumed run reports them again.
+    """
+    meta = {"index": int(index), "key": str(key), "failures": [list(f) for f in failures]}
+    return write_trunks_parquet(Path(folder) / part_name(index, key), fixes, meta)
+
+
+def list_parts(folder: str | os.PathLike) -> dict[str, Path]:
+    """``{file name: path}`` of the finished part files in ``folder`` (temporary files excluded)."""
+    p = Path(folder)
+    if not p.is_dir():
+        return {}
+    return {f.name: f for f in sorted(p.glob(PART_GLOB)) if _PART_RE.match(f.name)}
+
+
+def part_failures(path: str | os.PathLike) -> list[tuple[str, str]]:
+    """The failed pairs recorded in a part file's metadata."""
+    import pyarrow.parquet as pq
+
+    p = Path(path)
+    try:
+        md = pq.read_schema(str(p)).metadata or {}
+    except Exception as e:     # pyarrow raises ArrowInvalid / OSError on a damaged file
+        raise FileFormatError(f"not a readable Parquet file: {e}", source=p) from None
+    raw = md.get(_META_KEY)
+    if raw is None:
+        return []
+    try:
+        return [(str(a), str(b)) for a, b in json.loads(raw.decode("utf-8")).get("failures", [])]
+    except (ValueError, TypeError, AttributeError):
+        raise FileFormatError("damaged part metadata", source=p, field="stereoloc.part") from None
+
+
+def _fixes_from_table(table, source: Path) -> list[TrunkFix]:
+    names = list(table.column_names)
+    if names != list(FIELDS):
+        missing = [n for n in FIELDS if n not in names]
+        what = (f"missing column(s) {', '.join(missing)}" if missing else
+                f"columns not in the contract's order (expected {','.join(FIELDS)})")
+        raise FileFormatError(what, source=source, field=missing[0] if missing else "columns")
+    cols = {n: table.column(n).to_pylist() for n in FIELDS}
+    out = []
+    for i in range(table.num_rows):
+        vals = {}
+        for n in FIELDS:
+            v = cols[n][i]
+            if n in _TEXT:
+                vals[n] = "" if v is None else str(v)
+            elif n in _INT:
+                if v is None:
+                    raise FileFormatError(f"row {i + 1}: det_id is empty", source=source, field=n)
+                vals[n] = int(v)
+            else:
+                vals[n] = float("nan") if v is None else float(v)
+        if vals["status"] not in STATUSES:
+            raise FileFormatError(f"row {i + 1}: unknown status {vals['status']!r}", source=source,
+                                  field="status")
+        out.append(TrunkFix(**vals))
+    return out
+
+
+def _read_one(path: Path):
+    import pyarrow.parquet as pq
+
+    try:
+        return pq.read_table(str(path))
+    except Exception as e:     # ArrowInvalid, OSError: not Parquet, truncated
+        raise FileFormatError(f"not a readable Parquet file: {e}", source=path) from None
+
+
+def read_trunks_parquet(path: str | os.PathLike) -> list[TrunkFix]:
+    """Read a Parquet trunk table, or a dataset folder of part files (in part order)."""
+    p = Path(path)
+    if p.is_dir():
+        parts = list_parts(p)
+        if not parts:
+            raise FileFormatError("no part-*.parquet files in the folder", source=p)
+        out: list[TrunkFix] = []
+        for name in sorted(parts):
+            out.extend(_fixes_from_table(_read_one(parts[name]), parts[name]))
+        return out
+    if not p.is_file():
+        raise FileFormatError("no such file", source=p)
+    return _fixes_from_table(_read_one(p), p)
