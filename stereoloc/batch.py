@@ -178,7 +178,7 @@ def _run_dask(job, chunks, address, retries, on_done):
                              retries=retries, pure=False)
         by_key = {f.key: c for f, c in zip(futures, chunks)}
         try:
-            for fut in as_completed(futures):
+            for fut in as_completed(futures, loop=client.loop):
                 c = by_key[fut.key]
                 r = fut.result()
                 if on_done is not None:

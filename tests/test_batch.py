@@ -1,0 +1,347 @@
+"""Batches of pairs: local workers, a real dask.distributed cluster on 127.0.0.1, Parquet output,
+part-file datasets and --resume, a worker killed mid-run, and bad pairs inside a batch.
+
+Every run is compared with a serial (``--workers 1``) run of the same pairs. The pairs are three
+640x360 renders written as JPEG several times under different names (the content does not
+matter here, only that every pair gives the same rows however it is scheduled)."""
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import simcache
+from stereoloc.io.boxes import write_voc
+from stereoloc.io.images import write_image
+from stereoloc.io.rigfiles import save_rig
+from stereoloc.localisation import FIELDS
+
+SIZE = (640, 360)
+N_SCENES, COPIES = 3, 8          # 24 pairs
+FLOAT_TOL = 1e-9                 # cluster vs serial: the same code on the same bytes
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _write_pairs(d: Path, n_scenes: int, copies: int) -> list[str]:
+    d.mkdir(parents=True, exist_ok=True)
+    (d / "img").mkdir(exist_ok=True)
+    (d / "boxes").mkdir(exist_ok=True)
+    names = []
+    for s in range(n_scenes):
+        pr = simcache.orchard_pair("example", s, SIZE)
+        if s == 0:
+            save_rig(pr.rig, d / "rig.yaml")
+        for c in range(copies):
+            k = s * copies + c
+            stem = f"left{k:03d}"
+            write_image(d / "img" / f"{stem}.jpg", pr.left)
+            write_image(d / "img" / f"right{k:03d}.jpg", pr.right)
+            write_voc(d / "boxes" / f"{stem}.xml", pr.labelled_boxes(),
+                      image_path=d / "img" / f"{stem}.jpg", image_size=SIZE)
+            names.append(f"{stem}.jpg")
+    return names
+
+
+@pytest.fixture(scope="module")
+def pairs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("batch")
+    names = _write_pairs(d, N_SCENES, COPIES)
+    return d, names
+
+
+def _base(d, *extra):
+    return ["locate", "--rig", d / "rig.yaml", "--pairs", d / "img", "--boxes", d / "boxes",
+            "--no-progress", *extra]
+
+
+@pytest.fixture(scope="module")
+def serial(pairs, tmp_path_factory):
+    """The reference: one worker, one file."""
+    from stereoloc.cli.main import main
+
+    d, _ = pairs
+    out = tmp_path_factory.mktemp("serial") / "trunks.parquet"
+    assert main([str(a) for a in _base(d, "--workers", "1", "-o", out)]) == 0
+    return out
+
+
+def _frame(path):
+    import pandas as pd
+
+    return pd.read_parquet(path) if Path(path).is_file() else \
+        pd.concat([pd.read_parquet(p) for p in sorted(Path(path).glob("part-*.parquet"))],
+                  ignore_index=True)
+
+
+def assert_same_rows(a, b, tol=0.0):
+    """Two trunk tables (Parquet files or datasets) equal column by column."""
+    fa, fb = _frame(a), _frame(b)
+    assert list(fa.columns) == list(FIELDS) == list(fb.columns)
+    assert len(fa) == len(fb)
+    for c in FIELDS:
+        x, y = fa[c].to_numpy(), fb[c].to_numpy()
+        if fa[c].dtype.kind == "f":
+            assert np.array_equal(np.isnan(x), np.isnan(y)), c
+            m = ~np.isnan(x)
+            assert np.all(np.abs(x[m] - y[m]) <= tol), c
+        else:
+            assert list(x) == list(y), c
+
+
+# -- the engine ----------------------------------------------------------------------------------
+def test_chunks_are_deterministic_and_independent_of_workers():
+    from stereoloc.batch import make_chunks
+
+    names = [f"p{i}" for i in range(10)]
+    a = make_chunks(names, names, 4)
+    b = make_chunks(names, names, 4)
+    assert [len(c) for c in a] == [4, 4, 2] and [c.index for c in a] == [0, 1, 2]
+    assert [c.key for c in a] == [c.key for c in b]
+    assert len({c.key for c in a}) == 3
+    other = make_chunks(names[:-1] + ["q9"], names[:-1] + ["q9"], 4)
+    assert [c.key for c in other][:2] == [c.key for c in a][:2] and other[2].key != a[2].key
+
+
+@pytest.mark.parametrize("kw, field", [(dict(chunk_size=0), "chunk_size"),
+                                       (dict(names=["a"]), "names")])
+def test_make_chunks_rejects(kw, field):
+    from stereoloc.batch import make_chunks
+    from stereoloc.errors import ValidationError
+
+    args = dict(items=["a", "b"], names=["a", "b"], chunk_size=1) | kw
+    with pytest.raises(ValidationError) as e:
+        make_chunks(**args)
+    assert e.value.field == field
+
+
+def test_run_chunks_rejects_bad_workers():
+    from stereoloc.batch import make_chunks, run_chunks
+    from stereoloc.errors import ValidationError
+
+    with pytest.raises(ValidationError):
+        list(run_chunks(len, make_chunks([1], ["a"], 1), workers=0))
+    with pytest.raises(ValidationError):
+        list(run_chunks(len, make_chunks([1], ["a"], 1), scheduler=" "))
+
+
+# -- local workers ---------------------------------------------------------------------------------
+def test_two_workers_equal_one_and_csv_contract(cli, pairs, serial, tmp_path):
+    d, names = pairs
+    out = tmp_path / "t.parquet"
+    code, so, se = cli(*_base(d, "--workers", "2", "--chunk-size", "5", "-o", out))
+    assert code == 0, se
+    assert f"from {len(names)} of {len(names)} pairs" in so
+    assert_same_rows(serial, out)                        # bit for bit, in the same order
+    assert list(_frame(out)["image"].unique()) == names  # deterministic (natural) order
+    code, _, se = cli(*_base(d, "--workers", "2", "-o", tmp_path / "t.csv"))
+    assert code == 0, se
+    header = (tmp_path / "t.csv").read_text().splitlines()[0].split(",")
+    assert header == list(_frame(out).columns)           # the Parquet columns are the CSV's
+
+
+def test_grey_decoding_matches_grey_in_memory(pairs, serial):
+    """With boxes, the batch decodes grey; the rows are those of locate_pair on grey images."""
+    import cv2
+
+    from stereoloc.io.boxes import read_boxes
+    from stereoloc.io.rigfiles import load_rig
+    from stereoloc.localisation import locate_pair
+
+    d, names = pairs
+    rig = load_rig(d / "rig.yaml")
+    left = cv2.imread(str(d / "img" / names[0]), cv2.IMREAD_GRAYSCALE)
+    right = cv2.imread(str(d / "img" / names[0].replace("left", "right")), cv2.IMREAD_GRAYSCALE)
+    boxes = list(read_boxes(d / "boxes" / names[0].replace(".jpg", ".xml")))
+    fixes = locate_pair(rig, left, right, boxes, image_name=names[0], mount=rig.mount)
+    df = _frame(serial)
+    got = df[df["image"] == names[0]]
+    assert len(got) == len(fixes)
+    for c in ("distance_m", "x_m", "z_m", "disparity_px"):
+        want = np.array([getattr(f, c) for f in fixes])
+        assert np.array_equal(np.isnan(want), np.isnan(got[c].to_numpy()))
+        m = ~np.isnan(want)
+        assert np.all(want[m] == got[c].to_numpy()[m]), c
+
+
+def test_bad_pair_is_reported_by_name_and_the_rest_processed(cli, pairs, tmp_path):
+    d, names = pairs
+    bad = tmp_path / "bad"
+    shutil.copytree(d / "img", bad / "img")
+    (bad / "img" / names[3]).write_bytes(b"this is not a jpeg")
+    code, so, se = cli("locate", "--rig", d / "rig.yaml", "--pairs", bad / "img", "--boxes",
+                       d / "boxes", "--no-progress", "--workers", "2", "--chunk-size", "4",
+                       "-o", tmp_path / "t.parquet")
+    assert code == 1
+    assert f"pair failed: {names[3]}:" in se and "not a readable image" in se
+    assert f"from {len(names) - 1} of {len(names)} pairs" in so
+    images = set(_frame(tmp_path / "t.parquet")["image"])
+    assert images == set(names) - {names[3]}
+
+
+def test_file_level_faults_exit_2(cli, pairs, tmp_path):
+    d, _ = pairs
+    out = tmp_path / "ds"
+    code, _, se = cli(*_base(d, "-o", tmp_path / "t.csv", "--resume"))
+    assert code == 2 and "--resume" in se
+    code, _, se = cli(*_base(d, "-o", f"{tmp_path}/", "--format", "csv"))
+    assert code == 2 and "--format parquet" in se
+    code, _, se = cli(*_base(d, "-o", f"{out}/", "--format", "parquet", "--workers", "1",
+                             "--chunk-size", "12"))
+    assert code == 0, se
+    assert len(list(out.glob("part-*.parquet"))) == 2
+    code, _, se = cli(*_base(d, "-o", f"{out}/", "--format", "parquet", "--workers", "1"))
+    assert code == 2 and "already holds 2 part files" in se       # no silent mixing of runs
+    code, _, se = cli(*_base(d, "-o", f"{out}/", "--format", "parquet", "--workers", "1",
+                             "--chunk-size", "5", "--resume"))
+    assert code == 2 and "not a part of this input" in se
+    code, _, se = cli(*_base(d, "-o", tmp_path / "x.parquet", "--workers", "0"))
+    assert code == 2 and "--workers" in se
+
+
+# -- Parquet read back -------------------------------------------------------------------------------
+def test_parquet_reads_back_in_pandas_duckdb_and_read_trunks(serial, tmp_path):
+    duckdb = pytest.importorskip("duckdb")
+    from stereoloc.io.trunks import read_trunks, write_trunks
+
+    fixes = read_trunks(serial)
+    df = _frame(serial)
+    assert str(df["det_id"].dtype) == "int64"
+    assert all(df[c].dtype == np.float64 for c in FIELDS if c not in ("image", "det_id", "status", "flags"))
+    assert df["distance_m"].isna().any() or (df["status"] == "ok").all()   # NaN, not null/0
+    con = duckdb.connect()
+    rel = con.execute(f"SELECT * FROM read_parquet('{serial}')")
+    cols = [c[0] for c in rel.description]
+    rows = rel.fetchall()
+    # SQL names are case-insensitive: DuckDB keeps X_m, Z_m (camera frame) and reads the ground
+    # frame's x_m, z_m as x_m_1, z_m_1 (docs/scale-out.md says so)
+    sql_names = [{"x_m": "x_m_1", "z_m": "z_m_1"}.get(n, n) for n in FIELDS]
+    assert cols == sql_names and len(rows) == len(fixes) == len(df)
+    for f, r in zip(fixes, rows):
+        for n, v in zip(FIELDS, r):
+            a = getattr(f, n)
+            if isinstance(a, float) and math.isnan(a):
+                assert v is None or math.isnan(v)
+            else:
+                assert a == v, n
+    # read_trunks -> write_trunks -> read_trunks is the identity
+    write_trunks(tmp_path / "again.parquet", fixes)
+    assert_same_rows(serial, tmp_path / "again.parquet")
+
+
+def test_report_and_navline_read_parquet_like_csv(cli, pairs, tmp_path):
+    from stereoloc.io.simfiles import write_truth_csv
+
+    d, names = pairs
+    pr = simcache.orchard_pair("example", 0, SIZE)
+    write_truth_csv(tmp_path / "truth.csv", pr.truth)
+    one = ["locate", "--rig", d / "rig.yaml", "--left", d / "img" / names[0], "--right",
+           d / "img" / names[0].replace("left", "right"), "--boxes",
+           d / "boxes" / names[0].replace(".jpg", ".xml"), "--no-progress"]
+    for suffix in ("csv", "parquet"):
+        code, _, se = cli(*one, "-o", tmp_path / f"t.{suffix}")
+        assert code == 0, se
+    reports, navs = [], []
+    for suffix in ("csv", "parquet"):
+        code, so, se = cli("report", "--measured", tmp_path / f"t.{suffix}", "--truth",
+                           tmp_path / "truth.csv")
+        assert code == 0, se
+        reports.append(so)
+        code, so, se = cli("navline", "--trunks", tmp_path / f"t.{suffix}", "-o", tmp_path / f"nav_{suffix}.json")
+        assert code == 0, se
+        navs.append((tmp_path / f"nav_{suffix}.json").read_text().replace(f"t.{suffix}", "t.X"))
+    assert reports[0] == reports[1] and "Matched" in reports[0]
+    assert navs[0] == navs[1]
+
+
+# -- resume after a kill ---------------------------------------------------------------------------------
+def _env():
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def _cmd(d, *extra):
+    return [sys.executable, "-m", "stereoloc", *(str(a) for a in _base(d, *extra))]
+
+
+def test_resume_after_sigkill_gives_the_uninterrupted_rows(pairs, serial, tmp_path):
+    d, names = pairs
+    out = tmp_path / "ds"
+    args = ("-o", f"{out}/", "--format", "parquet", "--workers", "1", "--chunk-size", "2")
+    proc = subprocess.Popen(_cmd(d, *args), env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    t0 = time.monotonic()
+    while len(list(out.glob("part-*.parquet"))) < 3 and proc.poll() is None and time.monotonic() - t0 < 60:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate()
+    n_before = len(list(out.glob("part-*.parquet")))
+    assert 3 <= n_before < len(names) // 2, "the run was not killed mid-way"
+    r = subprocess.run(_cmd(d, *args, "--resume"), env=_env(), capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert f"{n_before} part files kept from before" in r.stdout
+    assert_same_rows(serial, out)
+
+
+# -- a real dask.distributed cluster on 127.0.0.1 -----------------------------------------------------------
+@pytest.fixture(scope="module")
+def cluster():
+    distributed = pytest.importorskip("distributed")
+    lc = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None, worker_dashboard_address=None)
+    client = distributed.Client(lc)
+    try:
+        yield lc, client
+    finally:
+        client.close()
+        lc.close()
+
+
+def test_cluster_equals_serial(cli, pairs, serial, cluster, tmp_path):
+    lc, client = cluster
+    assert lc.scheduler_address.startswith("tcp://127.0.0.1:")
+    code, so, se = cli(*_base(pairs[0], "--scheduler", lc.scheduler_address, "--chunk-size", "4",
+                              "-o", tmp_path / "c.parquet"))
+    assert code == 0, se
+    assert_same_rows(serial, tmp_path / "c.parquet", FLOAT_TOL)
+
+
+def test_cluster_reports_a_bad_pair(cli, pairs, cluster, tmp_path):
+    lc, _ = cluster
+    d, names = pairs
+    bad = tmp_path / "img"
+    shutil.copytree(d / "img", bad)
+    (bad / names[5].replace("left", "right")).write_bytes(b"\xff\xd8 broken")
+    code, so, se = cli("locate", "--rig", d / "rig.yaml", "--pairs", bad, "--boxes", d / "boxes",
+                       "--no-progress", "--scheduler", lc.scheduler_address, "-o", tmp_path / "c.parquet")
+    assert code == 1
+    assert f"pair failed: {names[5]}:" in se and names[5].replace("left", "right") in se
+    assert set(_frame(tmp_path / "c.parquet")["image"]) == set(names) - {names[5]}
+
+
+def test_worker_killed_mid_run_loses_no_pair(pairs, serial, cluster, tmp_path):
+    lc, client = cluster
+    d, names = pairs
+    out = tmp_path / "ds"
+    pids = list(client.run(os.getpid).values())
+    assert len(pids) == 2
+    proc = subprocess.Popen(_cmd(d, "-o", f"{out}/", "--format", "parquet", "--chunk-size", "1",
+                                 "--scheduler", lc.scheduler_address),
+                            env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t0 = time.monotonic()
+    while not list(out.glob("part-*.parquet")) and proc.poll() is None and time.monotonic() - t0 < 60:
+        time.sleep(0.005)
+    os.kill(pids[0], signal.SIGKILL)                     # the worker process, not its nanny
+    n_at_kill = len(list(out.glob("part-*.parquet")))
+    so, se = proc.communicate(timeout=120)
+    assert proc.returncode == 0, se
+    assert 1 <= n_at_kill < len(names), "the worker was not killed mid-run"
+    assert_same_rows(serial, out, FLOAT_TOL)             # every pair, each once
+    client.wait_for_workers(2, timeout=60)               # the nanny restarts it for later tests
