@@ -1,0 +1,193 @@
+#!/usr/bin/env python3
+"""Batch throughput of the whole ``stereoloc locate`` process on JPEG pairs with boxes.
+
+A few simulator scenes at the example rig's 1280x720 are written as JPEG many times under
+different names (>= 96 pairs), with VOC boxes. Each configuration runs ``python -m stereoloc
+locate --pairs ...`` as a separate process, decoding included:
+
+- ``match`` (the default method) with ``--workers 1`` (one core, no prefetching), with the
+  default workers (every core), and through a local Dask cluster (``--scheduler``; two worker
+  processes with one thread each, started before timing, as an existing cluster would be);
+- ``naive`` (full-frame rectification + SGBM + the bottom-midpoint pixel) with the default
+  workers: the baseline, free to use every core too.
+
+Start-up (interpreter, imports, rig, worker pool, rectification maps) is measured separately and
+taken out: every configuration also runs on a small folder of ``N_SMALL`` pairs, and the per-pair
+cost is ``(T(N) - T(N_SMALL)) / (N - N_SMALL)``; medians of repeats (wall-clock: this measures
+throughput on the machine as it is). The distance errors of match and naive on the same pairs
+(trunks 3-9 m) show they are compared at their accuracy.
+
+Targets (issue 14): per-pair cost >= 10x lower than naive; default workers >= 1.7x the
+throughput of one; the Dask cluster within 10 % of the local default-workers run.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path.insert(0, str(ROOT))
+
+N_SMALL = 32       # two chunks of 16: the small run starts the same worker pool as the big one
+RANGE_M = (3.0, 9.0)
+TARGET_NAIVE, TARGET_SCALING, TARGET_DASK = 10.0, 1.7, 0.10
+
+
+def write_pairs(folder: Path, scenes, n_pairs: int):
+    """``n_pairs`` pairs cycling over ``scenes`` as JPEG (quality 95) + VOC boxes; returns the truth
+    per left-image name."""
+    import cv2
+
+    from stereoloc.io.boxes import write_voc
+
+    (folder / "img").mkdir(parents=True)
+    (folder / "boxes").mkdir()
+    truth = {}
+    for k in range(n_pairs):
+        pr = scenes[k % len(scenes)]
+        stem = f"left{k:04d}"
+        for side, img in (("left", pr.left), ("right", pr.right)):
+            cv2.imwrite(str(folder / "img" / f"{side}{k:04d}.jpg"), img, [cv2.IMWRITE_JPEG_QUALITY, 95])
+        write_voc(folder / "boxes" / f"{stem}.xml", pr.labelled_boxes(),
+                  image_path=folder / "img" / f"{stem}.jpg", image_size=pr.rig.image_size)
+        truth[f"{stem}.jpg"] = pr.labelled_truth()
+    return truth
+
+
+def run_locate(folder: Path, rig: Path, out: Path, extra) -> float:
+    cmd = [sys.executable, "-m", "stereoloc", "locate", "--rig", str(rig), "--pairs", str(folder / "img"),
+           "--boxes", str(folder / "boxes"), "-o", str(out), "--no-progress", *extra]
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    t0 = time.perf_counter()
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    dt = time.perf_counter() - t0
+    if r.returncode != 0:
+        raise SystemExit(f"locate failed ({' '.join(extra)}): {r.stderr[-1500:]}")
+    return dt
+
+
+def errors(out: Path, truth) -> tuple[float, int, int]:
+    from stereoloc.io.trunks import read_trunks
+
+    errs, n_all, n_ok = [], 0, 0
+    for f in read_trunks(out):
+        t = truth[f.image][f.det_id]
+        if RANGE_M[0] <= t.distance_m <= RANGE_M[1]:
+            n_all += 1
+            if f.ok:
+                n_ok += 1
+                errs.append(100 * abs(f.distance_m - t.distance_m) / t.distance_m)
+    return (float(np.mean(errs)) if errs else float("nan")), n_ok, n_all
+
+
+def decode_ms(path: Path, repeats: int = 30):
+    import cv2
+
+    data = np.fromfile(str(path), np.uint8)
+    out = {}
+    for name, flag in (("grey", cv2.IMREAD_GRAYSCALE), ("colour", cv2.IMREAD_COLOR)):
+        cv2.setNumThreads(1)
+        ts = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            cv2.imdecode(data, flag)
+            ts.append(time.perf_counter() - t0)
+        out[name] = 1000 * statistics.median(ts)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer pairs and repeats (smoke run)")
+    ap.add_argument("--pairs", type=int, default=None, help="pairs in the big folder (default 96)")
+    args = ap.parse_args(argv)
+    n_big = args.pairs or (64 if args.quick else 96)
+    repeats = 1 if args.quick else 3
+    n_scenes = 2 if args.quick else 4
+
+    from distributed import LocalCluster
+
+    from stereoloc.io.rigfiles import save_rig
+    from stereoloc.sim import CameraPose, OrchardParams, orchard_scene, render_pair
+    from stereoloc.sim.rigs import rig_by_name
+
+    rig = rig_by_name("example")
+    scenes = [render_pair(rig, orchard_scene(OrchardParams(), seed=7000 + s), CameraPose(), seed=s)
+              for s in range(n_scenes)]
+    load0 = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    with tempfile.TemporaryDirectory(prefix="bench-batch-") as tmp:
+        tmp = Path(tmp)
+        save_rig(rig, tmp / "rig.yaml")
+        truth = write_pairs(tmp / "big", scenes, n_big)
+        write_pairs(tmp / "small", scenes, N_SMALL)
+        dec = decode_ms(tmp / "big" / "img" / "left0000.jpg")
+        cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=None, worker_dashboard_address=None)
+        configs = {
+            "match, --workers 1": ["--workers", "1"],
+            "match, default workers": [],
+            "match, local Dask cluster (2 x 1 thread)": ["--scheduler", cluster.scheduler_address],
+            "naive, default workers": ["--method", "naive"],
+        }
+        times = {k: {"big": [], "small": []} for k in configs}
+        try:
+            for _ in range(repeats):          # interleaved, so a load change hits every config alike
+                for name, extra in configs.items():
+                    for size in ("small", "big"):
+                        out = tmp / f"out-{size}.csv"
+                        times[name][size].append(run_locate(tmp / size, tmp / "rig.yaml", out, extra))
+                    if name.startswith("naive"):
+                        acc_naive = errors(tmp / "out-big.csv", truth)
+                    elif name.endswith("default workers"):
+                        acc_match = errors(tmp / "out-big.csv", truth)
+        finally:
+            cluster.close()
+    load1 = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+
+    rows, per = [], {}
+    for name in configs:
+        big, small = statistics.median(times[name]["big"]), statistics.median(times[name]["small"])
+        per[name] = 1000 * (big - small) / (n_big - N_SMALL)
+        rows.append((name, per[name], 1000 / per[name], small))
+    naive = per["naive, default workers"]
+    one, two = per["match, --workers 1"], per["match, default workers"]
+    dask = per["match, local Dask cluster (2 x 1 thread)"]
+    ratio, scaling, dask_rel = naive / two, one / two, dask / two - 1
+
+    def ok(b):
+        return "met" if b else "NOT met"
+
+    lines = ["## batch (whole `locate` process, JPEG pairs 1280x720, boxes given)", "",
+             f"{n_big} pairs ({n_scenes} rendered scenes re-used) and a {N_SMALL}-pair folder for the "
+             f"start-up cost; per-pair = (T({n_big}) - T({N_SMALL})) / {n_big - N_SMALL}, medians of "
+             f"{repeats} interleaved runs, wall-clock, {os.cpu_count()} cores; load average "
+             f"{load0:.1f} before, {load1:.1f} after (other jobs share this machine). JPEG decode "
+             f"of one image, 1 thread: grey {dec['grey']:.1f} ms, colour {dec['colour']:.1f} ms.", "",
+             f"| configuration | ms per pair | pairs/s | start-up + {N_SMALL} pairs (s) | naive / this |",
+             "|---|---:|---:|---:|---:|"]
+    for name, ms, pps, small in rows:
+        lines.append(f"| {name} | {ms:.1f} | {pps:.0f} | {small:.2f} | {naive / ms:.1f}x |")
+    lines += ["",
+              f"- match (default workers) vs naive: **{ratio:.1f}x** lower per-pair cost (target >= "
+              f"{TARGET_NAIVE:g}x: {ok(ratio >= TARGET_NAIVE)}); distance error 3-9 m: match "
+              f"{acc_match[0]:.2f} % ({acc_match[1]}/{acc_match[2]} ok), naive {acc_naive[0]:.2f} % "
+              f"({acc_naive[1]}/{acc_naive[2]} ok)",
+              f"- default workers vs --workers 1: **{scaling:.2f}x** throughput (target >= "
+              f"{TARGET_SCALING:g}x: {ok(scaling >= TARGET_SCALING)})",
+              f"- local Dask cluster vs default workers: **{100 * dask_rel:+.1f} %** per-pair cost "
+              f"(target within {100 * TARGET_DASK:.0f} %: {ok(dask_rel <= TARGET_DASK)})"]
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
