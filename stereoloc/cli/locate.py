@@ -242,7 +242,7 @@ def _parts_to_do(args, chunks):
     return [c for n, c in wanted.items() if n not in have], failures, len(have)
 
 
-def _job(args, rig, mount, opts, method, boxes_path, n_pairs):
+def _job(args, rig, mount, opts, method, boxes_path, n_chunks):
     """The LocateJob of this command line, and the workers it runs on."""
     import uuid
 
@@ -263,8 +263,12 @@ def _job(args, rig, mount, opts, method, boxes_path, n_pairs):
     # colour after sampling). Colour stays for drawings, point clouds and detectors.
     grey = boxes_path is not None and not args.annotate and not args.ply
     local = args.scheduler is None
-    workers = min(workers, max(1, n_pairs)) if local else workers
-    threads = threads if local else 1          # a Dask worker runs one task per thread
+    if local:
+        workers = min(workers, max(1, n_chunks))
+        if args.workers is None:               # fewer chunks than cores: OpenCV gets the rest
+            threads = compute_threads(workers)
+    else:
+        threads = 1                            # a Dask worker runs one task per thread
     return LocateJob(token=uuid.uuid4().hex, rig=rig, method=method, ground=args.ground, mount=mount,
                      options=opts, boxes=str(boxes_path) if boxes_path is not None else None,
                      detector=det, grey=grey, annotate=args.annotate, ply=args.ply,
@@ -305,7 +309,11 @@ def _run_video(job, args):
 
 
 def _run_batch(job, args, items, workers, dataset):
-    """Chunks through :func:`stereoloc.batch.run_chunks`; returns (fixes, failures, n_pairs, kept)."""
+    """Chunks through :func:`stereoloc.batch.run_chunks`; returns (fixes, status counts, failures,
+    n_pairs, parts kept). With a dataset output the fixes are on disk and not returned."""
+    import dataclasses
+    from collections import Counter
+
     from ..batch import DEFAULT_CHUNK_SIZE, make_chunks, run_chunks
     from ..io.trunks_parquet import write_part
 
@@ -314,19 +322,21 @@ def _run_batch(job, args, items, workers, dataset):
     if dataset:
         chunks, failures, kept = _parts_to_do(args, chunks)
     bar = _progress(args, sum(len(c) for c in chunks))
-    done = {}
+    done, counts = {}, Counter()
     try:
         for chunk, res in run_chunks(job, chunks, workers=workers, scheduler=args.scheduler,
                                      on_done=(lambda c: bar.update(len(c))) if bar else None):
+            counts.update(f.status for f in res.fixes)
             if dataset:        # written as it completes: a killed run keeps every finished chunk
                 write_part(args.output, chunk.index, chunk.key, res.fixes, res.failures)
+                res = dataclasses.replace(res, fixes=())     # a dataset's rows stay on disk only
             done[chunk.index] = res
     finally:
         if bar is not None:
             bar.close()
     fixes = [f for i in sorted(done) for f in done[i].fixes]
     failures += [f for i in sorted(done) for f in done[i].failures]
-    return fixes, failures, len(items), kept
+    return fixes, counts, failures, len(items), kept
 
 
 def run(args) -> int:
@@ -364,7 +374,10 @@ def run(args) -> int:
         raise ValidationError("in batch mode --boxes must be a folder with one box file per left image",
                               field="--boxes")
     items = _batch_items(args)
-    job, workers = _job(args, rig, mount, opts, method, boxes_path, len(items) if items else 1)
+    from ..batch import DEFAULT_CHUNK_SIZE
+
+    n_chunks = -(-len(items) // (args.chunk_size or DEFAULT_CHUNK_SIZE)) if items else 1
+    job, workers = _job(args, rig, mount, opts, method, boxes_path, n_chunks)
     if job.detector is not None:
         job._state()               # a bad model file is a file-level fault, said before any work
     kept = 0
@@ -373,6 +386,7 @@ def run(args) -> int:
 
         job = dataclasses.replace(job, threads=max(job.threads, 1), prefetch=False)
         fixes, failures, n_pairs = _run_video(job, args)
+        counts = Counter(f.status for f in fixes)
         if dataset:
             from ..batch import make_chunks
             from ..io.trunks_parquet import write_part
@@ -380,15 +394,15 @@ def run(args) -> int:
             c = make_chunks([0], [args.sbs], 1)[0]
             write_part(args.output, 0, c.key, fixes, failures)
     else:
-        fixes, failures, n_pairs, kept = _run_batch(job, args, items, workers, dataset)
+        fixes, counts, failures, n_pairs, kept = _run_batch(job, args, items, workers, dataset)
     for name, msg in failures:
         print(f"stereoloc: pair failed: {name}: {msg}", file=sys.stderr)
     out = Path(args.output) if dataset else write_trunks(args.output, fixes, format=fmt)
-    counts = Counter(f.status for f in fixes)
     summary = ", ".join(f"{counts[s]} {s}" for s in ("ok", "no_depth", "out_of_range", "bad_box") if counts[s])
-    what = f"{len(fixes)} trunk{'s' if len(fixes) != 1 else ''}" + (f": {summary}" if summary else "")
+    n_fixes = sum(counts.values())
+    what = f"{n_fixes} trunk{'s' if n_fixes != 1 else ''}" + (f": {summary}" if summary else "")
     pairs_txt = f" from {n_pairs - len(failures)} of {n_pairs} pairs" if batch else ""
-    kept_txt = f"; {kept} part files kept from before" if kept else ""
+    kept_txt = f"; {kept} part files kept from before, not counted here" if kept else ""
     print(f"wrote {out} ({what}{pairs_txt}{kept_txt})")
     if args.annotate:
         print(f"wrote {args.annotate}")
