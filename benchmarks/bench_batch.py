@@ -9,12 +9,14 @@ locate --pairs ...`` as a separate process, decoding included:
   default workers (every core), and through a local Dask cluster (``--scheduler``; two worker
   processes with one thread each, started before timing, as an existing cluster would be);
 - ``naive`` (full-frame rectification + SGBM + the bottom-midpoint pixel) with the default
-  workers: the baseline, free to use every core too.
+  workers: the baseline, free to use every core too; and with one worker, for the CPU-time
+  comparison.
 
 Start-up (interpreter, imports, rig, worker pool, rectification maps) is measured separately and
 taken out: every configuration also runs on a small folder of ``N_SMALL`` pairs, and the per-pair
 cost is ``(T(N) - T(N_SMALL)) / (N - N_SMALL)``; medians of repeats (wall-clock: this measures
-throughput on the machine as it is). The distance errors of match and naive on the same pairs
+throughput on the machine as it is; the CPU time of the process and its pool is shown beside it,
+a cost that other jobs on a shared machine inflate less). The distance errors of match and naive on the same pairs
 (trunks 3-9 m) show they are compared at their accuracy.
 
 Targets (issue 14): per-pair cost >= 10x lower than naive; default workers >= 1.7x the
@@ -63,16 +65,22 @@ def write_pairs(folder: Path, scenes, n_pairs: int):
     return truth
 
 
-def run_locate(folder: Path, rig: Path, out: Path, extra) -> float:
+def run_locate(folder: Path, rig: Path, out: Path, extra) -> tuple[float, float]:
+    """(wall-clock s, CPU s of the process and its worker pool) of one locate process."""
+    import resource
+
     cmd = [sys.executable, "-m", "stereoloc", "locate", "--rig", str(rig), "--pairs", str(folder / "img"),
            "--boxes", str(folder / "boxes"), "-o", str(out), "--no-progress", *extra]
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     r = subprocess.run(cmd, env=env, capture_output=True, text=True)
     dt = time.perf_counter() - t0
+    ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if r.returncode != 0:
         raise SystemExit(f"locate failed ({' '.join(extra)}): {r.stderr[-1500:]}")
-    return dt
+    # the pool's workers are reaped by locate, so their CPU is in locate's; Dask workers' is not
+    return dt, (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
 
 
 def errors(out: Path, truth) -> tuple[float, int, int]:
@@ -137,28 +145,34 @@ def main(argv=None) -> int:
             "match, default workers": [],
             "match, local Dask cluster (2 x 1 thread)": ["--scheduler", cluster.scheduler_address],
             "naive, default workers": ["--method", "naive"],
+            "naive, --workers 1": ["--method", "naive", "--workers", "1"],
         }
         times = {k: {"big": [], "small": []} for k in configs}
+        cpu = {k: {"big": [], "small": []} for k in configs}
         try:
             for _ in range(repeats):          # interleaved, so a load change hits every config alike
                 for name, extra in configs.items():
                     for size in ("small", "big"):
                         out = tmp / f"out-{size}.csv"
-                        times[name][size].append(run_locate(tmp / size, tmp / "rig.yaml", out, extra))
+                        wall, cpu_s = run_locate(tmp / size, tmp / "rig.yaml", out, extra)
+                        times[name][size].append(wall)
+                        cpu[name][size].append(cpu_s)
                     if name.startswith("naive"):
                         acc_naive = errors(tmp / "out-big.csv", truth)
-                    elif name.endswith("default workers"):
+                    elif name == "match, default workers":
                         acc_match = errors(tmp / "out-big.csv", truth)
         finally:
             cluster.close()
     load1 = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
 
-    rows, per = [], {}
+    rows, per, per_cpu = [], {}, {}
     for name in configs:
         big, small = statistics.median(times[name]["big"]), statistics.median(times[name]["small"])
         per[name] = 1000 * (big - small) / (n_big - N_SMALL)
-        rows.append((name, per[name], 1000 / per[name], small))
-    naive = per["naive, default workers"]
+        per_cpu[name] = 1000 * (statistics.median(cpu[name]["big"]) - statistics.median(cpu[name]["small"])) \
+            / (n_big - N_SMALL)
+        rows.append((name, per[name], 1000 / per[name], small, per_cpu[name]))
+    naive = per["naive, default workers"]   # the baseline: free to use every core too
     one, two = per["match, --workers 1"], per["match, default workers"]
     dask = per["match, local Dask cluster (2 x 1 thread)"]
     ratio, scaling, dask_rel = naive / two, one / two, dask / two - 1
@@ -172,15 +186,23 @@ def main(argv=None) -> int:
              f"{repeats} interleaved runs, wall-clock, {os.cpu_count()} cores; load average "
              f"{load0:.1f} before, {load1:.1f} after (other jobs share this machine). JPEG decode "
              f"of one image, 1 thread: grey {dec['grey']:.1f} ms, colour {dec['colour']:.1f} ms.", "",
-             f"| configuration | ms per pair | pairs/s | start-up + {N_SMALL} pairs (s) | naive / this |",
-             "|---|---:|---:|---:|---:|"]
-    for name, ms, pps, small in rows:
-        lines.append(f"| {name} | {ms:.1f} | {pps:.0f} | {small:.2f} | {naive / ms:.1f}x |")
+             f"| configuration | ms per pair | pairs/s | start-up + {N_SMALL} pairs (s) | naive / this "
+             "| CPU ms per pair | naive / this (CPU) |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    cpu_naive = per_cpu["naive, --workers 1"]
+    for name, ms, pps, small, c in rows:
+        # only a one-worker run's CPU is all in locate's own process: pool workers are children of
+        # multiprocessing's fork server, Dask workers of the cluster
+        seen = name.endswith("--workers 1")
+        c_txt = f"{c:.1f}" if seen else "n/a"
+        r_txt = f"{cpu_naive / c:.1f}x" if seen else "n/a"
+        lines.append(f"| {name} | {ms:.1f} | {pps:.0f} | {small:.2f} | {naive / ms:.1f}x | {c_txt} | {r_txt} |")
     lines += ["",
               f"- match (default workers) vs naive: **{ratio:.1f}x** lower per-pair cost (target >= "
               f"{TARGET_NAIVE:g}x: {ok(ratio >= TARGET_NAIVE)}); distance error 3-9 m: match "
               f"{acc_match[0]:.2f} % ({acc_match[1]}/{acc_match[2]} ok), naive {acc_naive[0]:.2f} % "
-              f"({acc_naive[1]}/{acc_naive[2]} ok)",
+              f"({acc_naive[1]}/{acc_naive[2]} ok); one worker each, in CPU time per pair (which "
+              f"other jobs inflate less than wall-clock): {cpu_naive / per_cpu['match, --workers 1']:.1f}x",
               f"- default workers vs --workers 1: **{scaling:.2f}x** throughput (target >= "
               f"{TARGET_SCALING:g}x: {ok(scaling >= TARGET_SCALING)})",
               f"- local Dask cluster vs default workers: **{100 * dask_rel:+.1f} %** per-pair cost "
