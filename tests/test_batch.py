@@ -204,6 +204,8 @@ def test_file_level_faults_exit_2(cli, pairs, tmp_path):
     assert code == 2 and "not a part of this input" in se
     code, _, se = cli(*_base(d, "-o", tmp_path / "x.parquet", "--workers", "0"))
     assert code == 2 and "--workers" in se
+    code, _, se = cli(*_base(d, "-o", tmp_path / "x.parquet", "--chunk-size", "0"))
+    assert code == 2 and "--chunk-size" in se
 
 
 # -- Parquet read back -------------------------------------------------------------------------------
