@@ -384,7 +384,12 @@ def run(args) -> int:
     if items is None:
         import dataclasses
 
-        job = dataclasses.replace(job, threads=max(job.threads, 1), prefetch=False)
+        if args.resume:
+            raise ValidationError("a video is decoded in order in this process and written at the end: "
+                                  "--resume is for folders of pairs", field="--resume")
+        if dataset:
+            _parts_to_do(args, [])          # refuses a folder that holds parts already
+        job = dataclasses.replace(job, prefetch=False)
         fixes, failures, n_pairs = _run_video(job, args)
         counts = Counter(f.status for f in fixes)
         if dataset:
