@@ -39,7 +39,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(ROOT))
 
-N_SMALL = 32       # two chunks of 16: the small run starts the same worker pool as the big one
+N_SMALL = 32       # four chunks of 8: the small run starts the same worker pool as the big one
 RANGE_M = (3.0, 9.0)
 TARGET_NAIVE, TARGET_SCALING, TARGET_DASK = 10.0, 1.7, 0.10
 

@@ -33,9 +33,9 @@ from .errors import ValidationError
 __all__ = ["Chunk", "make_chunks", "default_workers", "compute_threads", "set_compute_threads",
            "run_chunks", "DEFAULT_CHUNK_SIZE"]
 
-#: Items per chunk. At ~15 ms a pair a chunk is ~0.25 s of work: Dask's ~1-5 ms per task is
-#: under 2 %, and 96 pairs still make 6 tasks to balance over the workers.
-DEFAULT_CHUNK_SIZE = 16
+#: Items per chunk. At ~15 ms a pair a chunk is ~0.12 s of work: Dask's ~1 ms per task is about
+#: 1 %, and 96 pairs make 12 tasks, so a slow worker holds up the end of a run by one small chunk.
+DEFAULT_CHUNK_SIZE = 8
 
 
 @dataclass(frozen=True)

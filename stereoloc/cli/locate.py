@@ -116,7 +116,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="send the chunks to a running Dask cluster, e.g. tcp://10.0.0.5:8786 "
                         "(image paths must be visible to its workers)")
     b.add_argument("--chunk-size", type=int, default=None, metavar="PAIRS",
-                   help="pairs per task and per part file (default: 16)")
+                   help="pairs per task and per part file (default: 8)")
     b.add_argument("--resume", action="store_true",
                    help="with -o DIR/ --format parquet: keep the parts already written, do the rest")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
