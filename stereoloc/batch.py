@@ -47,8 +47,8 @@ class Chunk:
     index : int
         Position of the chunk in the batch (0, 1, ...): results are put back in this order.
     key : str
-        16 hex digits of a hash of the items' names: the same chunk of the same input has the
-        same key in every run.
+        16 hex digits of a hash of the items' names (and a salt): the same chunk of the same input
+        has the same key in every run.
     items : tuple
         The items (picklable; e.g. ``(name, left_path, right_path)``).
     """
@@ -61,15 +61,19 @@ class Chunk:
         return len(self.items)
 
 
-def make_chunks(items: Sequence, names: Sequence[str], chunk_size: int = DEFAULT_CHUNK_SIZE) -> list[Chunk]:
-    """Cut ``items`` (with their ``names``, same length) into chunks of ``chunk_size``."""
+def make_chunks(items: Sequence, names: Sequence[str], chunk_size: int = DEFAULT_CHUNK_SIZE,
+                salt: str = "") -> list[Chunk]:
+    """Cut ``items`` (with their ``names``, same length) into chunks of ``chunk_size``.
+
+    ``salt`` (e.g. a fingerprint of the job's options) enters every key, so that the chunks of a
+    run with other options never pass for this run's."""
     if not (isinstance(chunk_size, int) and chunk_size >= 1):
         raise ValidationError(f"must be an integer >= 1, got {chunk_size!r}", field="chunk_size")
     if len(items) != len(names):
         raise ValidationError(f"{len(items)} items but {len(names)} names", field="names")
     out = []
     for k, i0 in enumerate(range(0, len(items), chunk_size)):
-        h = hashlib.sha1("\0".join(str(n) for n in names[i0:i0 + chunk_size]).encode("utf-8"))
+        h = hashlib.sha1("\0".join([salt, *(str(n) for n in names[i0:i0 + chunk_size])]).encode("utf-8"))
         out.append(Chunk(k, h.hexdigest()[:16], tuple(items[i0:i0 + chunk_size])))
     return out
 

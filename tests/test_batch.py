@@ -108,6 +108,7 @@ def test_chunks_are_deterministic_and_independent_of_workers():
     assert len({c.key for c in a}) == 3
     other = make_chunks(names[:-1] + ["q9"], names[:-1] + ["q9"], 4)
     assert [c.key for c in other][:2] == [c.key for c in a][:2] and other[2].key != a[2].key
+    assert all(x.key != y.key for x, y in zip(make_chunks(names, names, 4, salt="method=naive"), a))
 
 
 @pytest.mark.parametrize("kw, field", [(dict(chunk_size=0), "chunk_size"),
@@ -201,7 +202,10 @@ def test_file_level_faults_exit_2(cli, pairs, tmp_path):
     assert code == 2 and "already holds 2 part files" in se       # no silent mixing of runs
     code, _, se = cli(*_base(d, "-o", f"{out}/", "--format", "parquet", "--workers", "1",
                              "--chunk-size", "5", "--resume"))
-    assert code == 2 and "not a part of this input" in se
+    assert code == 2 and "not a part of this run" in se
+    code, _, se = cli(*_base(d, "-o", f"{out}/", "--format", "parquet", "--workers", "1",
+                             "--chunk-size", "12", "--method", "band", "--resume"))
+    assert code == 2 and "not a part of this run" in se            # other options: other keys
     code, _, se = cli(*_base(d, "-o", tmp_path / "x.parquet", "--workers", "0"))
     assert code == 2 and "--workers" in se
     code, _, se = cli(*_base(d, "-o", tmp_path / "x.parquet", "--chunk-size", "0"))

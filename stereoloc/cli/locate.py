@@ -236,8 +236,8 @@ def _parts_to_do(args, chunks):
     wanted = {part_name(c.index, c.key): c for c in chunks}
     alien = sorted(set(have) - set(wanted))
     if alien:
-        raise FileFormatError(f"{alien[0]} is not a part of this input (other pairs or --chunk-size); "
-                              "use a new folder", source=args.output)
+        raise FileFormatError(f"{alien[0]} is not a part of this run (other pairs, options or "
+                              "--chunk-size); use a new folder", source=args.output)
     failures = [f for name in sorted(have) for f in part_failures(have[name])]
     return [c for n, c in wanted.items() if n not in have], failures, len(have)
 
@@ -317,7 +317,8 @@ def _run_batch(job, args, items, workers, dataset):
     from ..batch import DEFAULT_CHUNK_SIZE, make_chunks, run_chunks
     from ..io.trunks_parquet import write_part
 
-    chunks = make_chunks(items, [it[0] for it in items], args.chunk_size or DEFAULT_CHUNK_SIZE)
+    chunks = make_chunks(items, [it[0] for it in items], args.chunk_size or DEFAULT_CHUNK_SIZE,
+                         salt=job.fingerprint())
     failures, kept = [], 0
     if dataset:
         chunks, failures, kept = _parts_to_do(args, chunks)

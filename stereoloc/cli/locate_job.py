@@ -67,6 +67,12 @@ class LocateJob:
     threads: int = 1
     prefetch: bool = False
 
+    def fingerprint(self) -> str:
+        """What decides the rows (rig, method, ground, mount, options, boxes, detector, decoding),
+        as text: the salt of the chunk keys, so ``--resume`` never mixes runs of other options."""
+        return repr((self.rig, self.method, self.ground, self.mount, self.options, self.boxes,
+                     self.detector, self.grey))
+
     # -- per process -------------------------------------------------------------------------
     def _state(self):
         st = _CACHE.get(self.token)
