@@ -26,6 +26,10 @@ accurate), band (SGBM band median), band-roi (the same with SGBM only around the
 The ground frame comes from the rig's mount, the --mount-* options, or --ground auto (a plane
 fitted per pair to ground disparity points).
 
+Batches (--pairs, a --sbs folder) run on every core (--workers), or on a Dask cluster
+(--scheduler), in chunks of pairs; the rows keep the pairs' order. -o DIR/ --format parquet writes
+one part file per chunk, and --resume finishes a killed run. See docs/scale-out.md.
+
 Exit status: 0 every pair processed, 1 some pairs failed (each reported), 2 a file-level fault."""
 
 EPILOG = """\
