@@ -9,14 +9,14 @@ locate --pairs ...`` as a separate process, decoding included:
   default workers (every core), and through a local Dask cluster (``--scheduler``; two worker
   processes with one thread each, started before timing, as an existing cluster would be);
 - ``naive`` (full-frame rectification + SGBM + the bottom-midpoint pixel) with the default
-  workers: the baseline, free to use every core too; and with one worker, for the CPU-time
-  comparison.
+  workers: the baseline, free to use every core too; and with one worker.
 
 Start-up (interpreter, imports, rig, worker pool, rectification maps) is measured separately and
 taken out: every configuration also runs on a small folder of ``N_SMALL`` pairs, and the per-pair
 cost is ``(T(N) - T(N_SMALL)) / (N - N_SMALL)``; medians of repeats (wall-clock: this measures
-throughput on the machine as it is; the CPU time of the process and its pool is shown beside it,
-a cost that other jobs on a shared machine inflate less). The distance errors of match and naive on the same pairs
+throughput on the machine as it is; the CPU time of all the processes involved -- locate, its
+worker pool, the Dask workers -- is shown beside it, a cost that other jobs on a shared machine
+inflate less). The distance errors of match and naive on the same pairs
 (trunks 3-9 m) show they are compared at their accuracy.
 
 Targets (issue 14): per-pair cost >= 10x lower than naive; default workers >= 1.7x the
@@ -65,13 +65,29 @@ def write_pairs(folder: Path, scenes, n_pairs: int):
     return truth
 
 
-def run_locate(folder: Path, rig: Path, out: Path, extra) -> tuple[float, float]:
-    """(wall-clock s, CPU s of the process and its worker pool) of one locate process."""
+def _worker_cpu_s(client) -> float:
+    """CPU seconds used so far by the Dask cluster's worker processes."""
+    if client is None:
+        return 0.0
+    return sum(client.run(_self_cpu_s).values())
+
+
+def _self_cpu_s() -> float:
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return ru.ru_utime + ru.ru_stime
+
+
+def run_locate(folder: Path, rig: Path, out: Path, extra, client=None) -> tuple[float, float]:
+    """(wall-clock s, CPU s) of one locate process: its own, its worker pool's (spawned children,
+    joined) and, with ``client``, the Dask workers'."""
     import resource
 
     cmd = [sys.executable, "-m", "stereoloc", "locate", "--rig", str(rig), "--pairs", str(folder / "img"),
            "--boxes", str(folder / "boxes"), "-o", str(out), "--no-progress", *extra]
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    w0 = _worker_cpu_s(client)
     ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     r = subprocess.run(cmd, env=env, capture_output=True, text=True)
@@ -79,8 +95,8 @@ def run_locate(folder: Path, rig: Path, out: Path, extra) -> tuple[float, float]
     ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if r.returncode != 0:
         raise SystemExit(f"locate failed ({' '.join(extra)}): {r.stderr[-1500:]}")
-    # the pool's workers are reaped by locate, so their CPU is in locate's; Dask workers' is not
-    return dt, (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
+    w1 = _worker_cpu_s(client)
+    return dt, (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime) + (w1 - w0)
 
 
 def errors(out: Path, truth) -> tuple[float, int, int]:
@@ -140,6 +156,9 @@ def main(argv=None) -> int:
         dec = decode_ms(tmp / "big" / "img" / "left0000.jpg")
         cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                                dashboard_address=None, worker_dashboard_address=None)
+        from distributed import Client
+
+        client = Client(cluster)
         configs = {
             "match, --workers 1": ["--workers", "1"],
             "match, default workers": [],
@@ -154,7 +173,8 @@ def main(argv=None) -> int:
                 for name, extra in configs.items():
                     for size in ("small", "big"):
                         out = tmp / f"out-{size}.csv"
-                        wall, cpu_s = run_locate(tmp / size, tmp / "rig.yaml", out, extra)
+                        wall, cpu_s = run_locate(tmp / size, tmp / "rig.yaml", out, extra,
+                                                 client if "--scheduler" in extra else None)
                         times[name][size].append(wall)
                         cpu[name][size].append(cpu_s)
                     if name.startswith("naive"):
@@ -162,6 +182,7 @@ def main(argv=None) -> int:
                     elif name == "match, default workers":
                         acc_match = errors(tmp / "out-big.csv", truth)
         finally:
+            client.close()
             cluster.close()
     load1 = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
 
@@ -174,7 +195,8 @@ def main(argv=None) -> int:
         rows.append((name, per[name], 1000 / per[name], small, per_cpu[name]))
     naive = per["naive, default workers"]   # the baseline: free to use every core too
     one, two = per["match, --workers 1"], per["match, default workers"]
-    dask = per["match, local Dask cluster (2 x 1 thread)"]
+    dask_name = "match, local Dask cluster (2 x 1 thread)"
+    dask = per[dask_name]
     ratio, scaling, dask_rel = naive / two, one / two, dask / two - 1
 
     def ok(b):
@@ -189,24 +211,21 @@ def main(argv=None) -> int:
              f"| configuration | ms per pair | pairs/s | start-up + {N_SMALL} pairs (s) | naive / this "
              "| CPU ms per pair | naive / this (CPU) |",
              "|---|---:|---:|---:|---:|---:|---:|"]
-    cpu_naive = per_cpu["naive, --workers 1"]
+    cpu_naive = per_cpu["naive, default workers"]
     for name, ms, pps, small, c in rows:
-        # only a one-worker run's CPU is all in locate's own process: pool workers are children of
-        # multiprocessing's fork server, Dask workers of the cluster
-        seen = name.endswith("--workers 1")
-        c_txt = f"{c:.1f}" if seen else "n/a"
-        r_txt = f"{cpu_naive / c:.1f}x" if seen else "n/a"
+        c_txt, r_txt = f"{c:.1f}", f"{cpu_naive / c:.1f}x"
         lines.append(f"| {name} | {ms:.1f} | {pps:.0f} | {small:.2f} | {naive / ms:.1f}x | {c_txt} | {r_txt} |")
     lines += ["",
               f"- match (default workers) vs naive: **{ratio:.1f}x** lower per-pair cost (target >= "
               f"{TARGET_NAIVE:g}x: {ok(ratio >= TARGET_NAIVE)}); distance error 3-9 m: match "
               f"{acc_match[0]:.2f} % ({acc_match[1]}/{acc_match[2]} ok), naive {acc_naive[0]:.2f} % "
-              f"({acc_naive[1]}/{acc_naive[2]} ok); one worker each, in CPU time per pair (which "
-              f"other jobs inflate less than wall-clock): {cpu_naive / per_cpu['match, --workers 1']:.1f}x",
+              f"({acc_naive[1]}/{acc_naive[2]} ok); in CPU time per pair (all processes; other "
+              f"jobs inflate it less than wall-clock): {cpu_naive / per_cpu['match, default workers']:.1f}x",
               f"- default workers vs --workers 1: **{scaling:.2f}x** throughput (target >= "
               f"{TARGET_SCALING:g}x: {ok(scaling >= TARGET_SCALING)})",
               f"- local Dask cluster vs default workers: **{100 * dask_rel:+.1f} %** per-pair cost "
-              f"(target within {100 * TARGET_DASK:.0f} %: {ok(dask_rel <= TARGET_DASK)})"]
+              f"(target within {100 * TARGET_DASK:.0f} %: {ok(dask_rel <= TARGET_DASK)}); in CPU time "
+              f"per pair {100 * (per_cpu[dask_name] / per_cpu['match, default workers'] - 1):+.1f} %"]
     print("\n".join(lines))
     return 0
 

@@ -152,9 +152,9 @@ def _run_pool(job, chunks, workers, on_done):
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    # forkserver/spawn: no fork of a process that may hold threads (tqdm, OpenCV's pool)
-    method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
-    ctx = mp.get_context(method)
+    # spawn, not fork: this process may hold threads (tqdm, OpenCV's pool); spawned workers are
+    # our own children, joined at the end (so their CPU time is accounted to this process)
+    ctx = mp.get_context("spawn")
     n = min(workers, len(chunks))
     with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_worker,
                              initargs=(compute_threads(n),)) as pool:
