@@ -299,9 +299,16 @@ def test_resume_after_sigkill_gives_the_uninterrupted_rows(pairs, serial, tmp_pa
 # -- a real dask.distributed cluster on 127.0.0.1 -----------------------------------------------------------
 @pytest.fixture(scope="module")
 def cluster():
+    import warnings
+
     distributed = pytest.importorskip("distributed")
-    lc = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                  dashboard_address=None, worker_dashboard_address=None)
+    with warnings.catch_warnings():
+        # the scheduler's HTTP (health) endpoint binds 127.0.0.1:8787 or, when another cluster on
+        # this machine has it, a free port with a "Port 8787 is already in use" warning
+        warnings.filterwarnings("ignore", message="Port 8787 is already in use")
+        lc = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                      host="127.0.0.1", dashboard_address=None,
+                                      worker_dashboard_address=None)
     client = distributed.Client(lc)
     try:
         yield lc, client
