@@ -37,7 +37,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("navline", help=HELP, description=DESCRIPTION, epilog=EPILOG,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--trunks", required=True, metavar="TRUNKS",
-                   help="trunks.csv or .json from `stereoloc locate`")
+                   help="trunks.csv, .json or .parquet from `stereoloc locate`")
     p.add_argument("--method", choices=("ground", "image", "mono"), default="ground",
                    help="ground: metres in G (default); image: the seed's pixel method; mono: "
                         "bottom-midpoints on a flat ground (needs --rig)")

@@ -41,7 +41,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     what = p.add_mutually_exclusive_group(required=True)
     what.add_argument("--measured", metavar="FILE",
-                      help="measured trunks: locate's CSV/JSON, or a CSV with x_m, z_m[, id, image, distance_m]")
+                      help="measured trunks: locate's CSV/JSON/Parquet, or a CSV with x_m, z_m[, id, image, distance_m]")
     what.add_argument("--map", metavar="TREES_CSV",
                       help="a tree map: the trees.csv of 'stereoloc map' (then --truth is a survey of trees)")
     p.add_argument("--truth", required=True, metavar="FILE",

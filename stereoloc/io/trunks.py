@@ -14,6 +14,9 @@ the content; each format is one reader of rows and one writer, registered in ``_
 * CSV: unknown values (NaN) are EMPTY cells. Read with :func:`stereoloc.io.csvtable.parse_csv_text`
   (BOM, ``;`` separators with decimal commas, ``#`` comment lines).
 * JSON: ``{"schema_version": 1, "columns": [...], "trunks": [{...}, ...]}``; NaN is ``null``.
+* Parquet: ``.parquet``, or a folder of part files written by ``locate -o DIR/ --format parquet``;
+  the same columns in the same order, float64 with NaN, int64 ``det_id``, strings
+  (:mod:`stereoloc.io.trunks_parquet` knows the layout; this module dispatches to it).
 
 Writes are atomic. Reading has two modes, one parser:
 
@@ -50,10 +53,10 @@ if TYPE_CHECKING:
 __all__ = ["write_trunks", "read_trunks", "read_trunk_rows", "trunk_format", "TrunkRows", "trunks_to_csv",
            "TRUNK_FORMATS", "SCHEMA_VERSION"]
 
-TRUNK_FORMATS = ("csv", "json")
+TRUNK_FORMATS = ("csv", "json", "parquet")
 SCHEMA_VERSION = 1
 #: Suffix -> format, for writing (default csv) and reading (else sniffed from the content).
-_SUFFIX_FORMAT = {".csv": "csv", ".json": "json"}
+_SUFFIX_FORMAT = {".csv": "csv", ".json": "json", ".parquet": "parquet"}
 _TEXT = {"image", "status", "flags"}
 _INT = {"det_id"}
 #: Lower-cased names of columns that differ only in case (X_m camera frame, x_m ground frame G).
@@ -80,7 +83,12 @@ def trunk_format(path: str | os.PathLike, format: str | None = None, *, sniff: b
                                   f"or {TRUNK_FORMATS[-1]}", source=p, field="format")
         return fmt
     fmt = _SUFFIX_FORMAT.get(p.suffix.lower())
-    if fmt == "json" or not sniff:
+    if fmt is None and p.is_dir():
+        from .trunks_parquet import is_parquet_path
+
+        if is_parquet_path(p):
+            return "parquet"            # a dataset of part files
+    if fmt in ("json", "parquet") or not sniff:
         return fmt or "csv"
     try:
         with open(p, "rb") as fh:
@@ -124,7 +132,13 @@ def _write_json(p: Path, fixes: list[TrunkFix]) -> Path:
     return write_text_atomic(p, dumps(doc))
 
 
-_WRITERS = {"csv": _write_csv, "json": _write_json}
+def _write_parquet(p: Path, fixes: list[TrunkFix]) -> Path:
+    from .trunks_parquet import write_trunks_parquet
+
+    return write_trunks_parquet(p, fixes)
+
+
+_WRITERS = {"csv": _write_csv, "json": _write_json, "parquet": _write_parquet}
 
 
 def write_trunks(path: str | os.PathLike, fixes: Sequence[TrunkFix], format: str | None = None) -> Path:
@@ -170,7 +184,7 @@ class TrunkRows:
 
     def where(self, i: int, column: str | None = None) -> str:
         """``line 3: x_m`` (CSV) or ``record 3: x_m`` (JSON): the ``field`` of an error."""
-        at = f"{'line' if self.format == 'csv' else 'record'} {self.lines[i]}"
+        at = f"{'line' if self.format == 'csv' else ('row' if self.format == 'parquet' else 'record')} {self.lines[i]}"
         return f"{at}: {column}" if column else at
 
     def _raw(self, i: int, column: str):
@@ -255,7 +269,16 @@ def _json_rows(p: Path, *, lenient: bool, what: str | None) -> TrunkRows:
 #: One reader of rows per format: ``(path, *, lenient, what) -> TrunkRows``. A new format (Parquet)
 #: adds its reader here, its writer to ``_WRITERS``, its name to TRUNK_FORMATS and its suffix to
 #: ``_SUFFIX_FORMAT``; read_trunks, the report and navline then read it with no other change.
-_READERS = {"csv": _csv_rows, "json": _json_rows}
+def _parquet_rows(p: Path, *, lenient: bool, what: str | None) -> TrunkRows:
+    from .trunks_parquet import read_parquet_columns
+
+    columns, data = read_parquet_columns(p, what=what)
+    n = len(data[columns[0]]) if columns else 0
+    cells = tuple({c: data[c][i] for c in columns} for i in range(n))
+    return TrunkRows(str(p), "parquet", tuple(columns), cells, tuple(range(1, n + 1)))
+
+
+_READERS = {"csv": _csv_rows, "json": _json_rows, "parquet": _parquet_rows}
 
 
 def _check_required(rows: TrunkRows, required: Sequence[str], what: str | None) -> None:
