@@ -1,0 +1,186 @@
+"""Every TrunkFix field of ``locate_pair`` on fixed simulator scenes: the regression reference.
+
+A refactoring that claims to be behaviour-neutral must reproduce these values bit for bit
+(floats compared with ``==``, NaN equal to NaN). A change that moves results on purpose
+regenerates the stored reference and says why in its commit.
+
+The cases cover every code path of the stage: the four methods, ``ground="auto"``, jittered boxes,
+a wrong mount (the ground-ray check's pitch/roll/height model), no ground frame, and malformed
+boxes (``bad_box``).
+
+As a script::
+
+    python tests/fixes_reference.py --write             # regenerate tests/data/fixes_reference.json
+    python tests/fixes_reference.py --scenes 12 --out /tmp/big.json   # the larger local check:
+    python tests/fixes_reference.py --scenes 12 --compare /tmp/big.json   # ... before and after
+
+``--scenes N`` uses N fresh scenes per rig (seeds disjoint from the committed ones, varied
+camera poses) at the rigs' native sizes.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+REFERENCE = Path(__file__).resolve().parent / "data" / "fixes_reference.json"
+RIGS = ("cheap", "example")
+#: the committed reference: the first two scenes of benchmarks/bench_locate.py per rig
+BENCH_SCENES = (0, 1)
+#: variants run on every scene / only on the first scene of each rig (to keep the file small)
+EVERY_SCENE = ("match", "match_auto")
+FIRST_SCENE = ("band", "band-roi", "naive", "jitter", "wrong_mount", "no_ground", "bad_boxes")
+
+
+def bench_pair(rig_name: str, s: int):
+    """Scene ``s`` of benchmarks/bench_locate.py (scene seed 5000 + s, sensor seed s)."""
+    from stereoloc.sim import CameraPose, OrchardParams, orchard_scene, render_pair
+    from stereoloc.sim.rigs import rig_by_name
+
+    return render_pair(rig_by_name(rig_name), orchard_scene(OrchardParams(), seed=5000 + s),
+                       CameraPose(), seed=s)
+
+
+def fresh_pair(rig_name: str, s: int):
+    """A scene of the larger check: scene seed 7000 + s, a pose varied per seed."""
+    from stereoloc.sim import CameraPose, OrchardParams, orchard_scene, render_pair
+    from stereoloc.sim.rigs import rig_by_name
+
+    rng = np.random.default_rng(7000 + s)
+    pose = CameraPose(height_m=float(rng.uniform(0.8, 1.3)), pitch_deg=float(rng.uniform(-2, 8)),
+                      roll_deg=float(rng.uniform(-3, 3)), yaw_deg=float(rng.uniform(-8, 8)),
+                      offset_m=float(rng.uniform(-0.4, 0.4)))
+    return render_pair(rig_by_name(rig_name), orchard_scene(OrchardParams(), seed=7000 + s), pose,
+                       seed=100 + s)
+
+
+def _jittered(boxes, seed: int):
+    from stereoloc.detection import Detection
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for b in boxes:
+        j = rng.integers(-3, 4, 4)
+        out.append(Detection(b.xmin + j[0], b.ymin + j[1], b.xmax + j[2], b.ymax + j[3], score=b.score))
+    return out
+
+
+def run_variant(pr, variant: str, name: str):
+    """The fixes of one variant on one rendered pair."""
+    from stereoloc.detection import Detection
+    from stereoloc.localisation import LocateOptions, locate_pair
+    from stereoloc.rig import Mount
+
+    rig, boxes = pr.rig, pr.labelled_boxes()
+    kw = dict(image_name=name)
+    if variant == "match":
+        return locate_pair(rig, pr.left, pr.right, boxes, **kw)
+    if variant in ("band", "band-roi", "naive"):
+        return locate_pair(rig, pr.left, pr.right, boxes, method=variant, **kw)
+    if variant == "match_auto":
+        return locate_pair(rig, pr.left, pr.right, boxes, ground="auto", **kw)
+    if variant == "jitter":
+        return locate_pair(rig, pr.left, pr.right, _jittered(boxes, 11), **kw,
+                           options=LocateOptions(box_sigma_px=2.0))
+    if variant == "wrong_mount":
+        m = rig.mount
+        wrong = Mount(m.height_m + 0.05, m.pitch_deg + 0.5, m.roll_deg + 1.0)
+        return locate_pair(rig, pr.left, pr.right, boxes, mount=wrong, **kw)
+    if variant == "no_ground":
+        return locate_pair(rig.replace(mount=None), pr.left, pr.right, boxes, **kw)
+    if variant == "bad_boxes":
+        H, W = pr.left.shape[:2]
+        bad = [Detection(W + 10, 5, W + 40, 60), Detection(10, 50, 11, 51), "not a box"]
+        return locate_pair(rig, pr.left, pr.right, list(boxes[:2]) + bad, **kw)
+    raise KeyError(variant)
+
+
+def _cases(pairs):
+    """(key, fixes) of every variant over ``pairs``: a list of (rig_name, label, pair)."""
+    out = {}
+    first = set()
+    for rig_name, label, pr in pairs:
+        variants = EVERY_SCENE + (FIRST_SCENE if rig_name not in first else ())
+        first.add(rig_name)
+        for v in variants:
+            key = f"{rig_name}/{label}/{v}"
+            out[key] = run_variant(pr, v, key)
+    return out
+
+
+def committed_pairs():
+    return [(r, f"bench{s}", bench_pair(r, s)) for r in RIGS for s in BENCH_SCENES]
+
+
+def fresh_pairs(n: int):
+    return [(r, f"fresh{s}", fresh_pair(r, s)) for r in RIGS for s in range(n)]
+
+
+def _enc(v):
+    if isinstance(v, float):
+        return None if math.isnan(v) else v       # json writes floats with repr: exact round trip
+    return v
+
+
+def encode(cases) -> dict:
+    from stereoloc.localisation import FIELDS
+
+    return {"fields": list(FIELDS),
+            "cases": {k: [[_enc(getattr(f, n)) for n in FIELDS] for f in fixes] for k, fixes in cases.items()}}
+
+
+def differences(ref: dict, new: dict, limit: int = 20) -> list[str]:
+    """Human-readable differences between two encoded references (empty: identical)."""
+    out = []
+    if ref["fields"] != new["fields"]:
+        return [f"fields differ: {ref['fields']} vs {new['fields']}"]
+    names = ref["fields"]
+    for key in sorted(set(ref["cases"]) | set(new["cases"])):
+        a, b = ref["cases"].get(key), new["cases"].get(key)
+        if a is None or b is None or len(a) != len(b):
+            out.append(f"{key}: {0 if a is None else len(a)} vs {0 if b is None else len(b)} fixes")
+            continue
+        for i, (ra, rb) in enumerate(zip(a, b)):
+            for n, va, vb in zip(names, ra, rb):
+                if va != vb or type(va) is not type(vb):
+                    out.append(f"{key}[{i}].{n}: {va!r} -> {vb!r}")
+    return out[:limit] + ([f"... {len(out) - limit} more"] if len(out) > limit else [])
+
+
+def main(argv=None) -> int:
+    import cv2
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--write", action="store_true", help=f"regenerate {REFERENCE.name} (committed scenes)")
+    ap.add_argument("--scenes", type=int, default=0, help="use N fresh scenes per rig instead")
+    ap.add_argument("--out", type=Path, help="write the encoded fixes here")
+    ap.add_argument("--compare", type=Path, help="compare against this encoded file")
+    args = ap.parse_args(argv)
+    cv2.setNumThreads(1)
+    pairs = fresh_pairs(args.scenes) if args.scenes else committed_pairs()
+    enc = encode(_cases(pairs))
+    n = sum(len(v) for v in enc["cases"].values())
+    text = json.dumps(enc, separators=(",", ":"))
+    if args.write:
+        REFERENCE.parent.mkdir(exist_ok=True)
+        REFERENCE.write_text(text + "\n")
+        print(f"wrote {REFERENCE} ({len(enc['cases'])} cases, {n} fixes, {len(text)} bytes)")
+    if args.out:
+        args.out.write_text(text + "\n")
+        print(f"wrote {args.out} ({len(enc['cases'])} cases, {n} fixes)")
+    if args.compare:
+        diff = differences(json.loads(args.compare.read_text()), json.loads(text))
+        print(f"{len(enc['cases'])} cases, {n} fixes x {len(enc['fields'])} fields: "
+              + ("IDENTICAL" if not diff else f"{len(diff)} DIFFERENCES"))
+        print("\n".join(diff))
+        return 1 if diff else 0
+    return 0
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+    raise SystemExit(main())

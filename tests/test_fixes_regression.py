@@ -1,0 +1,57 @@
+"""Every TrunkFix field of locate_pair against the stored reference (tests/data/fixes_reference.json).
+
+The comparison is exact: floats with ``==`` (NaN equal to NaN), strings as they are. A change
+that moves results on purpose regenerates the reference (``python tests/fixes_reference.py
+--write``) and says why in its commit; a refactoring never does.
+
+OpenCV runs single-threaded here, as when the reference was written: multi-threaded SGBM (the
+``ground="auto"`` plane fit) was seen to give different disparities under CPU load.
+"""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+import fixes_reference as fr
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    import cv2
+
+    n = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    yield
+    cv2.setNumThreads(n)
+
+
+@pytest.fixture(scope="module")
+def stored():
+    return json.loads(fr.REFERENCE.read_text())
+
+
+def test_every_trunkfix_field_matches_the_reference(stored):
+    new = fr.encode(fr._cases(fr.committed_pairs()))
+    assert set(new["cases"]) == set(stored["cases"])
+    diff = fr.differences(stored, new)
+    assert not diff, "\n".join(diff)
+
+
+def test_reference_covers_every_path(stored):
+    """The reference is only a guard if it exercises the stage's branches."""
+    statuses = {row[-2] for rows in stored["cases"].values() for row in rows}
+    flags = {f for rows in stored["cases"].values() for row in rows for f in row[-1].split(";") if f}
+    assert statuses >= {"ok", "no_depth", "bad_box"}
+    assert flags >= {"partly_occluded", "occluded", "uncertain", "ground_mismatch", "no_ground",
+                     "truncated", "inconsistent", "weak", "few_valid"}
+
+
+def test_differences_reports_a_changed_bit(stored):
+    key = sorted(stored["cases"])[0]
+    changed = json.loads(json.dumps(stored))
+    row = changed["cases"][key][0]
+    i = next(k for k, v in enumerate(row) if isinstance(v, float))
+    row[i] = row[i] + abs(row[i]) * 2.0 ** -52 + 1e-300
+    assert fr.differences(stored, changed)
+    assert not fr.differences(stored, json.loads(json.dumps(stored)))
