@@ -69,6 +69,24 @@ def _jittered(boxes, seed: int):
     return out
 
 
+def _without_open3d(fn):
+    """``fn()`` with open3d unimportable, so the ground plane comes from the seeded NumPy RANSAC
+    of :func:`stereoloc.ground.fit_ground_plane`: open3d's multi-threaded ``segment_plane`` gave
+    different planes from run to run under CPU load, even seeded."""
+    saved = sys.modules.get("open3d", _MISSING)
+    sys.modules["open3d"] = None                   # import open3d -> ImportError
+    try:
+        return fn()
+    finally:
+        if saved is _MISSING:
+            del sys.modules["open3d"]
+        else:
+            sys.modules["open3d"] = saved
+
+
+_MISSING = object()
+
+
 def run_variant(pr, variant: str, name: str):
     """The fixes of one variant on one rendered pair."""
     from stereoloc.detection import Detection
@@ -82,7 +100,7 @@ def run_variant(pr, variant: str, name: str):
     if variant in ("band", "band-roi", "naive"):
         return locate_pair(rig, pr.left, pr.right, boxes, method=variant, **kw)
     if variant == "match_auto":
-        return locate_pair(rig, pr.left, pr.right, boxes, ground="auto", **kw)
+        return _without_open3d(lambda: locate_pair(rig, pr.left, pr.right, boxes, ground="auto", **kw))
     if variant == "jitter":
         return locate_pair(rig, pr.left, pr.right, _jittered(boxes, 11), **kw,
                            options=LocateOptions(box_sigma_px=2.0))
@@ -148,7 +166,9 @@ def differences(ref: dict, new: dict, limit: int = 20) -> list[str]:
             for n, va, vb in zip(names, ra, rb):
                 if va != vb or type(va) is not type(vb):
                     out.append(f"{key}[{i}].{n}: {va!r} -> {vb!r}")
-    return out[:limit] + ([f"... {len(out) - limit} more"] if len(out) > limit else [])
+    cases = sorted({line.split("[")[0] for line in out})
+    return (out[:limit] + ([f"... {len(out) - limit} more"] if len(out) > limit else [])
+            + ([f"in {len(cases)} cases: {', '.join(cases)}"] if out else []))
 
 
 def main(argv=None) -> int:

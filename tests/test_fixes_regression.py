@@ -4,8 +4,9 @@ The comparison is exact: floats with ``==`` (NaN equal to NaN), strings as they 
 that moves results on purpose regenerates the reference (``python tests/fixes_reference.py
 --write``) and says why in its commit; a refactoring never does.
 
-OpenCV runs single-threaded here, as when the reference was written: multi-threaded SGBM (the
-``ground="auto"`` plane fit) was seen to give different disparities under CPU load.
+OpenCV runs single-threaded here, as when the reference was written, and the ``ground="auto"``
+cases fit their plane with the seeded NumPy RANSAC (tests/fixes_reference.py): open3d's
+multi-threaded RANSAC gave different planes from run to run under CPU load.
 """
 from __future__ import annotations
 
