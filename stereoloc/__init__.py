@@ -33,7 +33,7 @@ _LAZY = {
     # detection
     "load_detector": "stereoloc.detectors",
     # localisation and ground
-    "locate_pair": "stereoloc.localisation", "TrunkFix": "stereoloc.localisation",
+    "locate_pair": "stereoloc.localisation", "TrunkFix": "stereoloc.fixes",
     "LocateOptions": "stereoloc.localisation",
     "ground_from_mount": "stereoloc.ground", "fit_ground_plane": "stereoloc.ground",
     # evaluation and navigation

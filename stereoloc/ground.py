@@ -8,7 +8,11 @@ the ground below the left optical centre, x right, y down, z forward along the h
   RANSAC (open3d's ``segment_plane``, imported lazily) and a least-squares refit on the inliers,
   and derives the height, pitch and roll from it.
 - :func:`ground_points` picks candidate ground points from a disparity map: the lower part of
-  the image, outside the trunk boxes, triangulated and kept below the camera.
+  the image, outside the trunk boxes, triangulated and kept below the camera;
+  :func:`ground_for_pair` fits G to one pair that way (``locate --ground auto``).
+- :func:`ground_ray_check` compares each located trunk's contact disparity with where its
+  contact pixel's ray meets the ground (after removing the pair's shared ground-frame error) and
+  inflates the standard deviation of the trunks that disagree.
 """
 from __future__ import annotations
 
@@ -22,7 +26,7 @@ from .frames import (T_from_Rt, T_ground_cam_from_mount, mount_from_R_ground_cam
 from .rig import Mount
 
 __all__ = ["GroundModel", "ground_from_mount", "fit_ground_plane", "ground_from_plane",
-           "ground_points"]
+           "ground_points", "ground_for_pair", "ground_ray_check"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -185,6 +189,109 @@ def fit_ground_plane(points_cam: np.ndarray, *, distance_threshold_m: float = 0.
             raise LocalisationError(f"fitted ground is tilted {tilt:.1f} deg from the mount's "
                                     f"(> {max_tilt_deg})", field="ground")
     return g
+
+
+def ground_for_pair(rect, left: np.ndarray, right: np.ndarray, *, mount: Mount | None = None,
+                    detections=(), preset=None, seed: int = 0, step_px: int = 2) -> GroundModel:
+    """Fit the ground frame of one ORIGINAL pair (``locate --ground auto``).
+
+    SGBM (``preset``, default :func:`~stereoloc.disparity.sgbm_preset` for the rectification
+    ``rect``) on the lower half of the rectified frame, the boxes ``detections`` (original left
+    image) masked out, RANSAC plane (:func:`fit_ground_plane`). ``mount`` (optional) is only a
+    sanity prior.
+
+    Raises
+    ------
+    LocalisationError
+        Too few ground points, or a plane tilted too far from the mount's.
+    """
+    from .disparity import compute_disparity, sgbm_preset
+
+    rl, rr = rect.rectify_images(left, right)
+    W, H = rect.size.as_tuple()
+    if preset is None:
+        preset = sgbm_preset(rect.size, rect=rect)
+    disp = compute_disparity(rl, rr, preset, roi=(0, H // 2, W, H - H // 2))
+    boxes = []
+    for det in detections:
+        c = rect.rect_from_original_left(np.array([[det.xmin, det.ymin], [det.xmax, det.ymin],
+                                                   [det.xmin, det.ymax], [det.xmax, det.ymax]]))
+        m = 0.15 * max(1.0, det.width_px)
+        boxes.append((c[:, 0].min() - m, c[:, 1].min() - m, c[:, 0].max() + m, c[:, 1].max() + 3))
+    pts = ground_points(rect, disp, exclude_boxes_rect=boxes, step=step_px)
+    return fit_ground_plane(pts, seed=seed, prior_mount=mount)
+
+
+def ground_ray_check(rect, ground: GroundModel, uc_px, d_front_px, d_ground_px, sigma_d_px, *,
+                     box_sigma_px: float, ground_sigma_m: float, min_trunks: int,
+                     model_min: int, chi: float) -> list[tuple[float, bool]]:
+    """Consistency of a pair's measured contacts with the ground (``locate``'s ground-ray check).
+
+    Each trunk's front-surface disparity ``d_front_px`` is compared with ``d_ground_px``, the
+    disparity where its contact pixel's ray meets the ground. What the pair's trunks share is a
+    ground-frame error, not a measurement error: a pitch error of the mount or vehicle shifts
+    every ground disparity alike, a roll error tilts the shift across the image, a height error
+    scales it. With ``model_min`` trunks or more all three are fitted (robustly), else only the
+    common shift; with fewer than ``min_trunks`` usable trunks nothing is checked. The part of a
+    trunk's remaining difference ``r`` not explained by the ground ray's own uncertainty
+    ``sigma_p`` (box bottom ``box_sigma_px``, ground height irregularity ``ground_sigma_m``) is
+    taken as evidence of the measurement's error: ``sigma_d^2 = max(sigma_d^2, r^2 - sigma_p^2)``,
+    when ``r^2`` exceeds ``chi^2`` combined variances.
+
+    (Re-matching such a trunk with the search limited near the ground ray's disparity was
+    tried: the sub-pixel alignment returns to the same optimum, so the disagreement is a biased
+    match, not a wrong integer peak; the honest answer is the larger sigma.)
+
+    Parameters
+    ----------
+    rect : Rectification
+    ground : GroundModel
+    uc_px, d_front_px, d_ground_px, sigma_d_px : sequences of float, one per measured trunk
+        Rectified contact column, front disparity, ground-ray disparity (NaN: unknown) and the
+        measurement's standard deviation (px).
+
+    Returns
+    -------
+    list of (sigma_d_px, mismatch), one per trunk: the (possibly inflated) standard deviation
+    and whether it was inflated.
+    """
+    res = [float(df) - float(dg) if math.isfinite(dg) else math.nan
+           for df, dg in zip(d_front_px, d_ground_px)]
+    out = [(float(s), False) for s in sigma_d_px]
+    idx = [k for k, r in enumerate(res) if math.isfinite(r)]
+    if len(idx) < max(1, min_trunks):
+        return out
+    rr = np.array([res[k] for k in idx])
+    if len(idx) >= model_min:
+        X = np.array([[1.0, (uc_px[k] - rect.cx_px) / rect.fx_px, d_ground_px[k] + rect.doffs_px]
+                      for k in idx])
+    else:
+        X = np.ones((len(idx), 1))
+    model = dict(zip(idx, (X @ _robust_lstsq(X, rr)).tolist()))
+    h = max(float(ground.height_m), 1e-3)
+    s_box = rect.fB_px_m / h * box_sigma_px / rect.fy_px
+    for k in idx:
+        r = res[k] - model[k]
+        s_d = out[k][0]
+        s_p2 = s_box ** 2 + ((d_ground_px[k] + rect.doffs_px) * ground_sigma_m / h) ** 2
+        excess = r * r - s_p2
+        if r * r > chi ** 2 * (s_p2 + s_d ** 2) and excess > s_d ** 2:
+            out[k] = (math.sqrt(excess), True)
+    return out
+
+
+def _robust_lstsq(X: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Least squares ``X b ~ y`` refitted once without the points beyond 3 robust standard
+    deviations (0.05 px at least); with a single column, the median."""
+    if X.shape[1] == 1:
+        return np.array([float(np.median(y))])
+    b = np.linalg.lstsq(X, y, rcond=None)[0]
+    e = y - X @ b
+    s = 1.4826 * float(np.median(np.abs(e - np.median(e))))
+    keep = np.abs(e) <= max(3.0 * s, 0.05)
+    if keep.sum() >= X.shape[1] + 2:
+        b = np.linalg.lstsq(X[keep], y[keep], rcond=None)[0]
+    return b
 
 
 def ground_points(rect, disparity_px: np.ndarray, *, exclude_boxes_rect=(), step: int = 2,

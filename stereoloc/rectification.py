@@ -14,7 +14,10 @@ depth is ``Z = f B / (d + doffs_px)`` everywhere in stereoloc.
 
 For speed the localisation never rectifies whole frames: :meth:`Rectification.rectify_window`
 remaps only a window of the rectified image (slices of the precomputed maps, or maps computed
-on the fly by projection where the window leaves the rectified canvas).
+on the fly by projection where the window leaves the rectified canvas), and the trunk-patch
+matcher samples only the positions it needs: :meth:`Rectification.original_coords` maps
+rectified positions to the original image, :meth:`Rectification.sample_gray` interpolates the
+original image there.
 """
 from __future__ import annotations
 
@@ -274,9 +277,46 @@ class Rectification:
         if 0 <= x0 and 0 <= y0 and x1 <= W and y1 <= H:
             return maps[0][y0:y1, x0:x1], maps[1][y0:y1, x0:x1]
         uu, vv = np.meshgrid(np.arange(x0, x1, dtype=float), np.arange(y0, y1, dtype=float))
-        src = self.original_from_rect(np.stack([uu.ravel(), vv.ravel()], axis=1), side)
-        shape = uu.shape
-        return (src[:, 0].reshape(shape).astype(np.float32), src[:, 1].reshape(shape).astype(np.float32))
+        return self.original_coords(side, uu, vv)
+
+    def original_coords(self, side: str, xs_rect_px: np.ndarray, ys_rect_px: np.ndarray):
+        """Original-image coordinates ``(x, y)`` (float32 arrays of ``xs_rect_px``'s shape) of
+        rectified positions of ``side`` (any shape, fractional positions allowed).
+
+        Inside the rectified canvas the precomputed maps are interpolated (they are smooth: exact
+        to ~1e-4 px); positions outside it are projected (:meth:`original_from_rect`).
+        """
+        import cv2
+
+        xs, ys = xs_rect_px, ys_rect_px
+        if self.identity:
+            return xs.astype(np.float32), ys.astype(np.float32)
+        W, H = self.size.as_tuple()
+        # ufunc reductions: for the few hundred positions of a trunk band, the ndarray methods'
+        # Python wrappers cost more than the work
+        if (_MIN(xs, axis=None) >= 0 and _MIN(ys, axis=None) >= 0 and _MAX(xs, axis=None) <= W - 1
+                and _MAX(ys, axis=None) <= H - 1):
+            mx, my = self.maps_left if side == "left" else self.maps_right
+            X = xs.astype(np.float32)
+            Y = ys.astype(np.float32)
+            return (cv2.remap(mx, X, Y, cv2.INTER_LINEAR),
+                    cv2.remap(my, X, Y, cv2.INTER_LINEAR))
+        src = self.original_from_rect(np.stack([xs.ravel(), ys.ravel()], axis=1), side)
+        return (src[:, 0].reshape(xs.shape).astype(np.float32),
+                src[:, 1].reshape(xs.shape).astype(np.float32))
+
+    def sample_gray(self, image: np.ndarray, side: str, xs_rect_px: np.ndarray,
+                    ys_rect_px: np.ndarray) -> np.ndarray:
+        """Grey float32 samples (shape of ``xs_rect_px``) of the rectified ``side`` image at
+        rectified positions, interpolated straight from the ORIGINAL ``image`` (H, W[, 3]) uint8
+        (bilinear; positions beyond the image replicate its border)."""
+        import cv2
+
+        mx, my = self.original_coords(side, xs_rect_px, ys_rect_px)
+        patch = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        if patch.ndim == 3:
+            patch = cv2.cvtColor(patch, cv2.COLOR_BGR2GRAY)
+        return patch.astype(np.float32)
 
     def rectify_window(self, image: np.ndarray, side: str, x0: int, y0: int, x1: int, y1: int,
                        *, border_value: float = 0) -> np.ndarray:
@@ -293,6 +333,9 @@ class Rectification:
         mx, my = self.window_maps(side, x0, y0, x1, y1)
         return cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                          borderValue=border_value)
+
+
+_MIN, _MAX = np.minimum.reduce, np.maximum.reduce
 
 
 def _rig_key(rig: StereoRig, alpha: float) -> tuple:

@@ -1,11 +1,11 @@
-"""Disparity: presets, SGBM (full frame, ROI, LR check, WLS) on synthetic shifts, the ZNCC matcher."""
+"""SGBM disparity: presets, SGBM (full frame, ROI, LR check, WLS) on synthetic shifts (the trunk-patch
+matcher has its own tests: test_trunk_match.py)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from stereoloc.disparity import (SgbmPreset, compute_disparity, disparity_window, match_disparity,
-                                 sgbm_preset)
+from stereoloc.disparity import SgbmPreset, compute_disparity, disparity_window, sgbm_preset
 from stereoloc.errors import ValidationError
 from stereoloc.rectification import rectify
 from stereoloc.rig import ImageSize
@@ -13,7 +13,6 @@ from stereoloc.rig import ImageSize
 from test_rectification import distorted_rig, middlebury_like_rig
 
 SGBM_MEDIAN_ERR_PX = 0.15
-MATCH_ERR_PX = 0.05
 
 
 def textured_pair(d_px: float, shape=(120, 240), seed=0):
@@ -101,33 +100,6 @@ def test_sgbm_errors():
         compute_disparity(left, right, p, roi=(0, 0, 0, 10))
 
 
-@pytest.mark.parametrize("d_true", [10.0, 10.3, 17.75])
-def test_match_subpixel(d_true):
-    left, right = textured_pair(d_true, shape=(40, 200), seed=4)
-    c0, w = 120, 12
-    d_max = 30
-    tmpl = left[:, c0:c0 + w]
-    strip = right[:, c0 - d_max:c0 + w]
-    m = match_disparity(tmpl, strip, d_max)
-    assert m.ok and m.score > 0.9
-    # parabola refinement: pixel-locking limits it to ~0.1 px (the locator refines further)
-    assert abs(m.disparity_px - d_true) < 0.15
-    assert m.sigma_px > 0
-
-
-def test_match_failures():
-    left, right = textured_pair(10.0, shape=(30, 160))
-    flat = np.full((30, 10), 128, np.uint8)
-    assert match_disparity(flat, right[:, 60:110], 40).reason == "flat"
-    rng = np.random.default_rng(9)
-    noise = rng.integers(0, 255, (30, 60), dtype=np.uint8)
-    assert match_disparity(left[:, 100:110], noise, 40, min_score=0.95).reason == "weak"
-    # true disparity beyond the searched range -> peak at the border
-    assert match_disparity(left[:, 100:110], right[:, 96:110], 4, min_score=0.0).reason in ("range", "weak")
-    with pytest.raises(ValidationError, match="do not fit"):
-        match_disparity(left[:, :10], right[:5, :40], 30)
-
-
 def test_lr_and_wls_need_ximgproc(monkeypatch):
     import cv2
 
@@ -135,9 +107,3 @@ def test_lr_and_wls_need_ximgproc(monkeypatch):
     monkeypatch.delattr(cv2, "ximgproc")
     with pytest.raises(ValidationError, match="ximgproc"):
         compute_disparity(left, right, SgbmPreset(num_disparities=16, wls=True))
-
-
-def test_match_ambiguous_on_repeated_texture():
-    stripes = np.tile(np.array([0, 255, 255, 0, 0, 0], np.uint8), 20)[None, :].repeat(20, 0)
-    m = match_disparity(stripes[:, 60:72], stripes[:, 20:72], 40, uniqueness=0.05)
-    assert m.reason == "ambiguous" and not m.ok

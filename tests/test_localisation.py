@@ -165,6 +165,32 @@ def test_pair_level_errors():
         LocateOptions(box_sigma_px=-1)
 
 
+# one bad value per option (today's defaults are valid: LocateOptions() constructs)
+BAD_OPTIONS = {
+    "min_distance_m": 0.0, "max_distance_m": 1.0, "central_frac": 1.5, "band_frac": 0.0,
+    "band_max_px": 0, "max_rows": 0, "max_cols": 0, "gap_px": -1.0, "min_score": 1.5,
+    "uniqueness": -0.1, "min_texture": float("nan"), "lr_check": "yes", "lr_check_margin": -1.0,
+    "min_valid_frac": 2.0, "min_valid": -1, "box_sigma_px": -1.0, "sigma_d_floor_px": -0.1,
+    "sigma_d_scale": 0.0, "sigma_surface_frac": -1.0, "sigma_stat_scale": float("inf"),
+    "sigma_sgbm_floor_px": -1.0, "preset": "fast", "ground_step_px": 0, "prior_factor": -1.0,
+    "max_sigma_rel": 0.0, "robust_passes": 1.5, "block_passes": -1, "column_check_px": -0.5,
+    "column_check_rel": -0.1, "robust_k": 0.0, "robust_min_frac": 1.5, "ground_check": 1,
+    "ground_sigma_m": -0.01, "ground_check_min": -1, "ground_model_min": 2, "ground_check_chi": -1.0,
+}
+
+
+def test_every_option_is_validated():
+    import dataclasses
+
+    assert set(BAD_OPTIONS) == {f.name for f in dataclasses.fields(LocateOptions)}
+    for name, bad in BAD_OPTIONS.items():
+        with pytest.raises(ValidationError) as e:
+            LocateOptions(**{name: bad})
+        msg = str(e.value)
+        field = "min_distance_m" if name == "max_distance_m" else name
+        assert e.value.field == field and field in msg and "\n" not in msg, (name, msg)
+
+
 def test_mount_override_moves_the_ground_frame():
     pr = simcache.orchard_pair("example", 0)
     b = pr.labelled_boxes()[:2]
@@ -196,7 +222,7 @@ def test_ground_auto_with_pitch_and_roll():
     assert st_a.count("ok") >= 0.9 * len(st_a)
     assert auto.mean() <= AUTO_FACTOR * max(known.mean(), 0.1), (auto.mean(), known.mean())
     pr = pairs[0]
-    from stereoloc.localisation import ground_for_pair
+    from stereoloc.ground import ground_for_pair
     from stereoloc.rectification import rectify
 
     g = ground_for_pair(rectify(pr.rig), pr.left, pr.right, detections=pr.labelled_boxes())

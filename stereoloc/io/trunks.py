@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Iterable, Sequence
 
 from ..errors import FileFormatError
-from ..localisation import FIELDS, STATUSES, TrunkFix
+from ..fixes import FIELDS, STATUSES, TrunkFix
 from .atomic import write_text_atomic
 from .jsonio import dumps
 

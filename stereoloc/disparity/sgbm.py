@@ -1,4 +1,4 @@
-"""Disparity: SGBM presets, (ROI) SGBM disparity, and a direct trunk-patch matcher.
+"""SGBM disparity: presets, (ROI) SGBM disparity, a trunk band read from it, and point clouds.
 
 All disparities are in pixels of the RECTIFIED images, ``d = u_left - u_right``, with depth
 ``Z = f B / (d + doffs)`` (see :class:`stereoloc.rectification.Rectification`). Invalid is NaN.
@@ -11,9 +11,9 @@ All disparities are in pixels of the RECTIFIED images, ``d = u_left - u_right``,
   ``cv2.ximgproc``) on a whole rectified pair or only on a region of interest: the ROI is
   widened to the left by the disparity range, so the values inside it are the same as a full
   frame's (up to SGBM's path aggregation reaching less far).
-- :func:`match_disparity` correlates a rectified left patch along its epipolar line in the
-  right image (zero-mean normalised cross-correlation) with a parabola through the peak for
-  sub-pixel disparity; it needs no SGBM at all.
+- :func:`band_disparity` reads a trunk's disparity from an SGBM map: the trunk band's values
+  carried down to the contact row, median with MAD rejection (``locate --method band``).
+- :func:`point_cloud` triangulates a full-frame SGBM map into coloured 3D points (``locate --ply``).
 """
 from __future__ import annotations
 
@@ -22,11 +22,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .errors import ValidationError
-from .rig import ImageSize
+from ..errors import ValidationError
+from ..rig import ImageSize
+from ..trunk_geometry import band_grid
+from .trunk_match import TrunkMatch
 
-__all__ = ["SgbmPreset", "sgbm_preset", "compute_disparity", "disparity_window",
-           "MatchResult", "match_disparity", "to_gray", "SGBM_MODES"]
+__all__ = ["SgbmPreset", "sgbm_preset", "compute_disparity", "disparity_window", "to_gray",
+           "SGBM_MODES", "band_disparity", "point_cloud"]
 
 SGBM_MODES = {"sgbm": 0, "hh": 1, "3way": 2, "hh4": 3}  # cv2.STEREO_SGBM_MODE_*
 
@@ -136,7 +138,7 @@ def sgbm_preset(size: ImageSize | tuple[int, int], *, rig=None, rect=None,
                               field="max_distance_m")
     bs = int(block_size) if block_size is not None else _block_size_for(size)
     if rect is None and rig is not None:
-        from .rectification import rectify
+        from ..rectification import rectify
 
         rect = rectify(rig)
     if rect is not None:
@@ -273,79 +275,75 @@ def compute_disparity(rect_left: np.ndarray, rect_right: np.ndarray, preset: Sgb
     return out
 
 
-@dataclass(frozen=True)
-class MatchResult:
-    """Outcome of :func:`match_disparity`.
-
-    ``disparity_px`` is NaN when no clear peak was found; ``score`` is the peak ZNCC in [-1, 1];
-    ``sigma_px`` is a sub-pixel standard deviation from the peak's curvature and the noise of the
-    correlation (NaN when unknown); ``reason`` says why a match failed ("" when it did not).
-    """
-
-    disparity_px: float
-    score: float
-    sigma_px: float
-    second_score: float = float("nan")
-    reason: str = ""
-
-    @property
-    def ok(self) -> bool:
-        return math.isfinite(self.disparity_px)
-
-
-def match_disparity(template: np.ndarray, strip: np.ndarray, d_max: int, *,
-                    min_score: float = 0.5, min_texture: float = 2.0,
-                    uniqueness: float = 0.0) -> MatchResult:
-    """Disparity of a rectified LEFT patch by ZNCC along its epipolar line.
+def band_disparity(disp: np.ndarray, geom, opts, *, x_off: int = 0, y_off: int = 0,
+                   block_size: int = 5) -> TrunkMatch:
+    """A trunk's disparity at its contact row from an SGBM map (``locate --method band``).
 
     Parameters
     ----------
-    template : (h, w) uint8 or float
-        Rectified left patch, columns ``[c0, c0 + w)`` of rows ``[r0, r0 + h)``.
-    strip : (h, W) same dtype
-        The same rows of the rectified right image, columns ``[c0 - d_max, c0 - d_min + w)``,
-        so column ``i`` of the correlation is disparity ``d_max - i``.
-    d_max : int
-        Largest disparity searched (the strip's left end).
-    min_score : float
-        Peaks with a lower ZNCC are rejected (``reason = "weak"``).
-    min_texture : float
-        Templates whose grey-level standard deviation is below this are rejected ("flat").
-    uniqueness : float
-        Reject when the best peak is not this much (absolute ZNCC) better than the best score
-        more than 2 px away ("ambiguous"); 0 disables.
+    disp : (h, w) float32
+        SGBM disparity (px, NaN invalid) of the rectified window whose top-left pixel is
+        ``(x_off, y_off)`` of the rectified left image (the full frame: 0, 0).
+    geom : TrunkGeometry
+        The trunk in the rectified left image.
+    opts : LocateOptions
+        The band (``band_frac``, ``central_frac``, ...), ``min_valid`` / ``min_valid_frac``,
+        ``sigma_d_scale`` and ``sigma_sgbm_floor_px``.
+    block_size : int
+        SGBM's block size: values are correlated over a block (about one independent value each).
 
     Returns
     -------
-    MatchResult
+    TrunkMatch
+        The band's values carried down to the contact row along the trunk, median after MAD
+        rejection; ``reason="few_valid"`` with too few valid values.
     """
-    import cv2
+    xs, ys = band_grid(geom, opts, dense=True)
+    xi = np.rint(xs).astype(int) - x_off
+    yi = np.rint(ys).astype(int) - y_off
+    h, w = disp.shape
+    inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
+    vals = np.full(xs.shape, np.nan)
+    vals[inside] = disp[yi[inside], xi[inside]]
+    vals = vals - geom.slope_d * (ys - geom.vc_px)     # carry each sample down to the contact row
+    v = vals[np.isfinite(vals)]
+    need = max(opts.min_valid, int(math.ceil(opts.min_valid_frac * vals.size)))
+    if v.size < need:
+        return TrunkMatch.failed("few_valid")
+    med = float(np.median(v))
+    mad = 1.4826 * float(np.median(np.abs(v - med)))
+    keep = v[np.abs(v - med) <= max(3.0 * mad, 0.5)]
+    if keep.size < need:
+        return TrunkMatch.failed("few_valid")
+    med = float(np.median(keep))
+    spread = 1.4826 * float(np.median(np.abs(keep - med)))
+    n_eff = max(1.0, keep.size / float(block_size * block_size))
+    sig = 1.2533 * max(spread, 1.0 / 16) / math.sqrt(n_eff)
+    return TrunkMatch(med, math.sqrt((opts.sigma_d_scale * sig) ** 2 + opts.sigma_sgbm_floor_px ** 2))
 
-    t = np.ascontiguousarray(template, dtype=np.float32)
-    s = np.ascontiguousarray(strip, dtype=np.float32)
-    if t.ndim != 2 or s.ndim != 2 or t.shape[0] != s.shape[0] or s.shape[1] < t.shape[1] + 2:
-        raise ValidationError(f"template {t.shape} and strip {s.shape} do not fit", field="strip")
-    if float(t.std()) < min_texture:
-        return MatchResult(float("nan"), float("nan"), float("nan"), reason="flat")
-    res = cv2.matchTemplate(s, t, cv2.TM_CCOEFF_NORMED).reshape(-1)
-    res = np.nan_to_num(res, nan=-1.0)
-    i = int(np.argmax(res))
-    best = float(res[i])
-    far = np.abs(np.arange(res.size) - i) > 2
-    second = float(res[far].max()) if far.any() else -1.0
-    if best < min_score:
-        return MatchResult(float("nan"), best, float("nan"), second, reason="weak")
-    if i == 0 or i == res.size - 1:
-        return MatchResult(float("nan"), best, float("nan"), second, reason="range")
-    if uniqueness > 0 and best - second < uniqueness:
-        return MatchResult(float("nan"), best, float("nan"), second, reason="ambiguous")
-    a, b, c = float(res[i - 1]), best, float(res[i + 1])
-    den = a - 2 * b + c
-    off = 0.5 * (a - c) / den if den < 0 else 0.0
-    off = float(np.clip(off, -0.5, 0.5))
-    # ZNCC curvature gives the shift's precision: for a template of n pixels with noise-to-signal
-    # ratio (1 - b) / b, var(shift) ~ (1 - b) / (n_eff * |curvature|).
-    n = t.size
-    curv = -den
-    sigma = math.sqrt(max(1.0 - b, 1e-4) / (max(curv, 1e-6) * n)) if curv > 0 else float("nan")
-    return MatchResult(float(d_max - (i + off)), best, sigma, second)
+
+def point_cloud(rect, left: np.ndarray, right: np.ndarray, *, preset: SgbmPreset | None = None,
+                max_distance_m: float = 20.0, step_px: int = 2):
+    """Coloured 3D points of an ORIGINAL pair: ``(points (N, 3) left camera frame m, colors (N, 3)
+    uint8 RGB)``.
+
+    Full-frame SGBM of the rectified pair (``rect``: a Rectification); every ``step_px``-th pixel
+    with a valid disparity closer than ``max_distance_m`` (for ``locate --ply``).
+    """
+    rl, rr = rect.rectify_images(left, right)
+    if preset is None:
+        preset = sgbm_preset(rect.size, rect=rect)
+    disp = compute_disparity(rl, rr, preset)
+    H, W = disp.shape
+    vv, uu = np.mgrid[0:H:step_px, 0:W:step_px]
+    dd = disp[0:H:step_px, 0:W:step_px]
+    ok = np.isfinite(dd)
+    p = rect.left_from_rect(rect.points_from_disparity(
+        np.stack([uu[ok], vv[ok]], axis=1).astype(float), dd[ok]))
+    col = rl[0:H:step_px, 0:W:step_px][ok]
+    if col.ndim == 1:
+        col = np.repeat(col[:, None], 3, axis=1)
+    else:
+        col = col[:, ::-1]
+    keep = np.all(np.isfinite(p), axis=1) & (p[:, 2] > 0) & (p[:, 2] < max_distance_m)
+    return p[keep], np.ascontiguousarray(col[keep], dtype=np.uint8)
