@@ -216,7 +216,7 @@ _RULES = {
 }
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class _Box:
     """A detection checked against the image: its original bottom-midpoint, its flags so far and
     its geometry in the rectified left image (None: ``bad_box``)."""
@@ -232,24 +232,24 @@ class _Box:
 def _boxes(rect, ground, dets, pair_flags, opts) -> list[_Box]:
     """Every detection as a :class:`_Box` (clipped to the image; mapped outlines in one batch)."""
     W, H = rect.size.as_tuple()
-    todo, out = [], []
+    checked = []                                # (det_id, box, u, v, flags) of the usable boxes
+    out: list = [None] * len(dets)
     for k, det in enumerate(dets):
         if not isinstance(det, Detection) or det.is_degenerate or det.is_outside(W, H):
-            out.append(_Box(k, det, _NAN, _NAN, tuple(pair_flags), None))
+            out[k] = _Box(k, det, _NAN, _NAN, tuple(pair_flags), None)
             continue
         box, clipped = det.clipped(W, H)
         truncated = clipped or box.xmin <= 0 or box.xmax >= W - 1 or box.ymax >= H - 1
         u, v = box.bottom_mid_px
-        out.append(_Box(k, box, u, v, tuple(pair_flags) + (("truncated",) if truncated else ()), None))
-        todo.append(k)
-    if todo:
-        outlines = [box_outline_px(out[k].u_px, out[k].det) for k in todo]
+        checked.append((k, box, u, v, tuple(pair_flags) + (("truncated",) if truncated else ())))
+    if checked:
+        outlines = [box_outline_px(u, box) for _, box, u, _, _ in checked]
         mapped = rect.rect_from_original_left(np.concatenate(outlines))
         k0 = 0
-        for k, o in zip(todo, outlines):
+        for (k, box, u, v, flags), o in zip(checked, outlines):
             geom = trunk_geometry(rect, ground, mapped[k0:k0 + len(o)], min_distance_m=opts.min_distance_m,
                                   max_distance_m=opts.max_distance_m)
-            out[k] = replace(out[k], geom=geom)
+            out[k] = _Box(k, box, u, v, flags, geom)
             k0 += len(o)
     return out
 

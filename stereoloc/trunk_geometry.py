@@ -25,7 +25,7 @@ N_EDGE = 9
 _EDGE_FRACS = np.linspace(0.0, 1.0, N_EDGE)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class TrunkGeometry:
     """One trunk in the rectified left image (px).
 

@@ -35,7 +35,7 @@ _NAN = float("nan")
 _SUM = np.add.reduce
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class TrunkMatch:
     """The disparity of a trunk's band at its contact row (rectified px), or why there is none.
 
