@@ -284,14 +284,22 @@ def _robust_lstsq(X: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Least squares ``X b ~ y`` refitted once without the points beyond 3 robust standard
     deviations (0.05 px at least); with a single column, the median."""
     if X.shape[1] == 1:
-        return np.array([float(np.median(y))])
+        return np.array([_median(y)])
     b = np.linalg.lstsq(X, y, rcond=None)[0]
     e = y - X @ b
-    s = 1.4826 * float(np.median(np.abs(e - np.median(e))))
+    s = 1.4826 * _median(np.abs(e - _median(e)))
     keep = np.abs(e) <= max(3.0 * s, 0.05)
     if keep.sum() >= X.shape[1] + 2:
         b = np.linalg.lstsq(X[keep], y[keep], rcond=None)[0]
     return b
+
+
+def _median(a) -> float:
+    """Median of a few finite values (np.median's NaN handling and generality cost ~10x here,
+    once per pair)."""
+    a = np.sort(np.asarray(a, dtype=float), axis=None)
+    m = a.size // 2
+    return float(a[m]) if a.size % 2 else 0.5 * float(a[m - 1] + a[m])
 
 
 def ground_points(rect, disparity_px: np.ndarray, *, exclude_boxes_rect=(), step: int = 2,

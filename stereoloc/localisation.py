@@ -196,12 +196,9 @@ _RULES = {
     "uniqueness": ("num", _NONNEG, "a number >= 0"), "min_texture": ("num", _NONNEG, "a number >= 0"),
     "lr_check": ("bool", _ANY, "True or False"), "lr_check_margin": ("num", _NONNEG, "a number >= 0"),
     "min_valid_frac": ("num", _UNIT, "in [0, 1]"), "min_valid": ("int", _NONNEG, "an integer >= 0"),
-    "box_sigma_px": ("num", _NONNEG, "a non-negative number"),
-    "sigma_d_floor_px": ("num", _NONNEG, "a non-negative number"),
+    **{name: ("num", _NONNEG, "a non-negative number") for name in (
+        "box_sigma_px", "sigma_d_floor_px", "sigma_surface_frac", "sigma_stat_scale", "sigma_sgbm_floor_px")},
     "sigma_d_scale": ("num", _POS, "a positive number"),
-    "sigma_surface_frac": ("num", _NONNEG, "a non-negative number"),
-    "sigma_stat_scale": ("num", _NONNEG, "a non-negative number"),
-    "sigma_sgbm_floor_px": ("num", _NONNEG, "a non-negative number"),
     "ground_step_px": ("int", _POS, "an integer >= 1"),
     "prior_factor": ("num", _NONNEG, "a number >= 0 (1 or less: no prior)"),
     "max_sigma_rel": ("num", _POS, "a positive number"),
@@ -214,6 +211,9 @@ _RULES = {
     "ground_model_min": ("int", lambda v: v >= 3, "an integer >= 3 (three parameters are fitted)"),
     "ground_check_chi": ("num", _NONNEG, "a number >= 0"),
 }
+
+
+_DEFAULT_OPTIONS = LocateOptions()
 
 
 @dataclass(frozen=True, slots=True)
@@ -308,7 +308,7 @@ def locate_pair(rig: StereoRig, left: np.ndarray, right: np.ndarray, detections,
     if method not in METHODS:
         raise ValidationError(f"unknown method {method!r}; choose from {', '.join(METHODS)}",
                               field="method")
-    opts = options or LocateOptions()
+    opts = options or _DEFAULT_OPTIONS
     rect = rect or rectify(rig)
     try:
         rect.check_images(left, right)
