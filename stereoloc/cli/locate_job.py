@@ -166,7 +166,7 @@ class LocateJob:
             write_image((out / (Path(name).stem + ".png")) if self.batch else out,
                         annotate_image(left, dets, fixes))
         if self.ply:
-            from ..localisation import point_cloud
+            from ..disparity import point_cloud
             from .locate import write_ply
 
             pts, cols = point_cloud(rect, left, right)

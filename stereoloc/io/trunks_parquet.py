@@ -1,6 +1,6 @@
 """``locate``'s output as Parquet: one file, or a dataset of part files (one per chunk of pairs).
 
-The columns are the CSV contract's (:data:`stereoloc.localisation.FIELDS`), in the same order:
+The columns are the CSV contract's (:data:`stereoloc.fixes.FIELDS`), in the same order:
 ``image``, ``status`` and ``flags`` are strings, ``det_id`` is int64, every other column is
 float64 with NaN where unknown (Parquet has no "empty cell"; pandas and DuckDB read NaN back).
 
@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Sequence
 
 from ..errors import FileFormatError
-from ..localisation import FIELDS, TrunkFix
+from ..fixes import FIELDS, TrunkFix
 from .atomic import atomic_path
 
 __all__ = ["write_trunks_parquet", "read_parquet_columns", "write_part", "part_name", "list_parts",
