@@ -37,8 +37,8 @@ def timed(fn):
 def errors(rig, truth):
     from stereoloc.frames import rotation_angle_deg
 
-    f = max(abs(a.fx / b.fx - 1) for a, b in ((rig.left, truth.left), (rig.right, truth.right)))
-    c = max(max(abs(a.cx - b.cx), abs(a.cy - b.cy)) for a, b in ((rig.left, truth.left), (rig.right, truth.right)))
+    f = max(abs(a.fx_px / b.fx_px - 1) for a, b in ((rig.left, truth.left), (rig.right, truth.right)))
+    c = max(max(abs(a.cx_px - b.cx_px), abs(a.cy_px - b.cy_px)) for a, b in ((rig.left, truth.left), (rig.right, truth.right)))
     return (100 * f, c, 100 * abs(rig.baseline_m / truth.baseline_m - 1),
             rotation_angle_deg(rig.R_right_left @ truth.R_right_left.T))
 

@@ -82,9 +82,9 @@ def main(argv=None) -> int:
         est = cal.rig
         if true_rig is not None:
             print("parameter      true      calibrated")
-            for name, t, e in (("left fx px", true_rig.left.fx, est.left.fx),
-                               ("left cx px", true_rig.left.cx, est.left.cx),
-                               ("right fx px", true_rig.right.fx, est.right.fx),
+            for name, t, e in (("left fx px", true_rig.left.fx_px, est.left.fx_px),
+                               ("left cx px", true_rig.left.cx_px, est.left.cx_px),
+                               ("right fx px", true_rig.right.fx_px, est.right.fx_px),
                                ("baseline mm", 1000 * true_rig.baseline_m, 1000 * est.baseline_m)):
                 print(f"{name:12s} {t:9.2f} {e:12.2f}")
 

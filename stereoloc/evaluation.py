@@ -354,7 +354,7 @@ def focal_baseline_from_rig(rig) -> tuple[float, float]:
     except ImportError:
         focal = None
     if focal is None or not math.isfinite(focal):
-        focal = 0.5 * (rig.left.fx + rig.left.fy)
+        focal = 0.5 * (rig.left.fx_px + rig.left.fy_px)
     return focal, float(rig.baseline_m)
 
 

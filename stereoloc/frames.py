@@ -21,6 +21,10 @@ __all__ = [
     "rot_x",
     "rot_y",
     "rot_z",
+    "R_G_cam_from_mount",
+    "T_G_cam_from_mount",
+    "mount_from_R_G_cam",
+    # deprecated aliases (0.2.0), removed in 0.3.0
     "R_ground_cam_from_mount",
     "T_ground_cam_from_mount",
     "mount_from_R_ground_cam",
@@ -109,7 +113,7 @@ def rot_z(angle_deg: float) -> np.ndarray:
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]], dtype=float)
 
 
-def R_ground_cam_from_mount(pitch_deg: float, roll_deg: float) -> np.ndarray:
+def R_G_cam_from_mount(pitch_deg: float, roll_deg: float) -> np.ndarray:
     """Rotation from the left camera frame to the ground frame G.
 
     ``R_G_cam = rot_x(-pitch) @ rot_z(roll)``: the camera is pitched about G's x axis
@@ -120,23 +124,30 @@ def R_ground_cam_from_mount(pitch_deg: float, roll_deg: float) -> np.ndarray:
     return rot_x(-pitch_deg) @ rot_z(roll_deg)
 
 
-def T_ground_cam_from_mount(height_m: float, pitch_deg: float, roll_deg: float) -> np.ndarray:
-    """``T_ground_cam`` (4, 4): left camera frame -> ground frame G.
+def T_G_cam_from_mount(height_m: float, pitch_deg: float, roll_deg: float) -> np.ndarray:
+    """``T_G_cam`` (4, 4): left camera frame -> ground frame G.
 
     G's origin is on the ground below the left optical centre, so the optical centre is
     at ``(0, -height_m, 0)`` in G (y points down).
     """
-    return T_from_Rt(R_ground_cam_from_mount(pitch_deg, roll_deg), [0.0, -height_m, 0.0])
+    return T_from_Rt(R_G_cam_from_mount(pitch_deg, roll_deg), [0.0, -height_m, 0.0])
 
 
-def mount_from_R_ground_cam(R_ground_cam: np.ndarray) -> tuple[float, float]:
-    """Recover ``(pitch_deg, roll_deg)`` from ``R_ground_cam`` built as in
-    :func:`R_ground_cam_from_mount` (the inverse of that parametrisation)."""
-    R = np.asarray(R_ground_cam, dtype=float)
+def mount_from_R_G_cam(R_G_cam: np.ndarray) -> tuple[float, float]:
+    """Recover ``(pitch_deg, roll_deg)`` from ``R_G_cam`` (3, 3) built as in
+    :func:`R_G_cam_from_mount` (the inverse of that parametrisation)."""
+    R = np.asarray(R_G_cam, dtype=float)
     # R = rot_x(-p) @ rot_z(r): third column = (0, sin p, cos p); first row = (cos r, -sin r, 0)
     pitch = np.degrees(np.arctan2(R[1, 2], R[2, 2]))
     roll = np.degrees(np.arctan2(-R[0, 1], R[0, 0]))
     return float(pitch), float(roll)
+
+
+# Deprecated since 0.2.0 (the ground frame is ``G`` everywhere, docs/conventions.md); removed in
+# 0.3.0. Plain aliases, no warning: they are the same functions under their old names.
+R_ground_cam_from_mount = R_G_cam_from_mount
+T_ground_cam_from_mount = T_G_cam_from_mount
+mount_from_R_ground_cam = mount_from_R_G_cam
 
 
 def T_alley_ground(yaw_deg: float, offset_m: float, forward_m: float = 0.0) -> np.ndarray:

@@ -354,8 +354,8 @@ def _already_rectified(rig: StereoRig) -> bool:
     return (np.max(np.abs(rig.R_right_left - np.eye(3))) <= tol
             and abs(t[1]) <= tol * abs(t[0]) and abs(t[2]) <= tol * abs(t[0])
             and not L.has_distortion and not R.has_distortion
-            and abs(L.fx - R.fx) <= tol * L.fx and abs(L.fy - R.fy) <= tol * L.fy
-            and abs(L.cy - R.cy) <= 1e-6 and L.K[0, 1] == 0 and R.K[0, 1] == 0)
+            and abs(L.fx_px - R.fx_px) <= tol * L.fx_px and abs(L.fy_px - R.fy_px) <= tol * L.fy_px
+            and abs(L.cy_px - R.cy_px) <= 1e-6 and L.K[0, 1] == 0 and R.K[0, 1] == 0)
 
 
 def clear_rectification_cache() -> None:
@@ -414,9 +414,9 @@ def rectify(rig: StereoRig, *, alpha: float = 0.0) -> Rectification:
         P1[:, :3] = Lc.K
         P2 = np.zeros((3, 4))
         P2[:, :3] = Rc.K
-        P2[0, 3] = Rc.fx * tx
-        Q = np.array([[1, 0, 0, -Lc.cx], [0, 1, 0, -Lc.cy], [0, 0, 0, Lc.fx],
-                      [0, 0, -1.0 / tx, (Lc.cx - Rc.cx) / tx]])
+        P2[0, 3] = Rc.fx_px * tx
+        Q = np.array([[1, 0, 0, -Lc.cx_px], [0, 1, 0, -Lc.cy_px], [0, 0, 0, Lc.fx_px],
+                      [0, 0, -1.0 / tx, (Lc.cx_px - Rc.cx_px) / tx]])
         roi = (0, 0, W, H)
         identity = True
         maps_l = maps_r = None

@@ -146,20 +146,45 @@ class CameraModel:
 
     # -- derived values -------------------------------------------------------------
     @property
-    def fx(self) -> float:
+    def fx_px(self) -> float:
+        """Focal length along x, pixels (``K[0, 0]``)."""
         return float(self.K[0, 0])
 
     @property
-    def fy(self) -> float:
+    def fy_px(self) -> float:
+        """Focal length along y, pixels (``K[1, 1]``)."""
         return float(self.K[1, 1])
 
     @property
-    def cx(self) -> float:
+    def cx_px(self) -> float:
+        """Principal point x (column), pixels, pixel-centre coordinates (``K[0, 2]``)."""
         return float(self.K[0, 2])
 
     @property
-    def cy(self) -> float:
+    def cy_px(self) -> float:
+        """Principal point y (row), pixels, pixel-centre coordinates (``K[1, 2]``)."""
         return float(self.K[1, 2])
+
+    # Deprecated since 0.2.0 (units in names, like ``Rectification.fx_px``); removed in 0.3.0.
+    @property
+    def fx(self) -> float:
+        """Deprecated alias of :attr:`fx_px`."""
+        return self.fx_px
+
+    @property
+    def fy(self) -> float:
+        """Deprecated alias of :attr:`fy_px`."""
+        return self.fy_px
+
+    @property
+    def cx(self) -> float:
+        """Deprecated alias of :attr:`cx_px`."""
+        return self.cx_px
+
+    @property
+    def cy(self) -> float:
+        """Deprecated alias of :attr:`cy_px`."""
+        return self.cy_px
 
     @property
     def is_fisheye(self) -> bool:
@@ -255,7 +280,7 @@ class Mount:
 
     ``height_m`` above the ground (> 0); ``pitch_deg`` > 0 looks down; ``roll_deg`` > 0 puts
     the right side down (clockwise seen from behind). See
-    :func:`stereoloc.frames.T_ground_cam_from_mount`.
+    :func:`stereoloc.frames.T_G_cam_from_mount`.
     """
 
     height_m: float
@@ -279,11 +304,15 @@ class Mount:
         if abs(self.roll_deg) >= 90:
             raise ValidationError(f"must be in (-90, 90) deg, got {self.roll_deg}", field="mount.roll_deg")
 
-    def T_ground_cam(self) -> np.ndarray:
-        """``T_ground_cam`` (4, 4): left camera frame -> orchard ground frame G."""
-        from .frames import T_ground_cam_from_mount
+    def T_G_cam(self) -> np.ndarray:
+        """``T_G_cam`` (4, 4): left camera frame -> orchard ground frame G."""
+        from .frames import T_G_cam_from_mount
 
-        return T_ground_cam_from_mount(self.height_m, self.pitch_deg, self.roll_deg)
+        return T_G_cam_from_mount(self.height_m, self.pitch_deg, self.roll_deg)
+
+    def T_ground_cam(self) -> np.ndarray:
+        """Deprecated alias of :meth:`T_G_cam` (since 0.2.0; removed in 0.3.0)."""
+        return self.T_G_cam()
 
 
 @dataclass(frozen=True)

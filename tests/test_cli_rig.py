@@ -20,8 +20,8 @@ def test_seed_rig_from_table2(repo_root):
     rig = load_rig(repo_root / "calib/rigs/seed_table2_1280x720.yaml")
     assert rig.baseline_m == pytest.approx(0.129, abs=0.0005)       # |T| = 129.08 mm in Table 2
     assert str(rig.image_size) == "1280x720"
-    assert (rig.left.cx, rig.left.cy) == pytest.approx((649.1896, 362.9331))   # 1-based -> 0-based
-    assert rig.left.fx == pytest.approx(925.1938)
+    assert (rig.left.cx_px, rig.left.cy_px) == pytest.approx((649.1896, 362.9331))   # 1-based -> 0-based
+    assert rig.left.fx_px == pytest.approx(925.1938)
     # OpenCV's R is MATLAB's printed RotationOfCamera2 transposed (re-orthonormalised)
     printed = np.array([[0.9998, -0.0045, -0.0200], [0.0045, 1.0000, 0.0013], [0.0200, -0.0014, 0.9998]])
     assert np.abs(rig.R_right_left - printed.T).max() < 5e-5
@@ -70,7 +70,22 @@ def test_import_each_format_and_export(cli, tmp_path):
     assert code == 0 and load_rig(tmp_path / "d.yaml") == load_rig(tmp_path / "c.yaml")
     code, out, err = cli("rig import --rectified --focal-px 700 --cx 640 --cx-right 650 --cy 360 --baseline-m 0.12 "
                          f"--image-size 1280x720 -o {tmp_path / 'z.yaml'}")
-    assert code == 0 and load_rig(tmp_path / "z.yaml").right.cx == 650
+    assert code == 0 and load_rig(tmp_path / "z.yaml").right.cx_px == 650
+
+
+def test_rectified_old_flag_spellings_still_work(cli, tmp_path):
+    """--cx / --cx-right / --cy (before 0.2.0) are aliases of --cx-px / --cx-right-px / --cy-px."""
+    rigs = []
+    for cx, cxr, cy in (("--cx", "--cx-right", "--cy"), ("--cx-px", "--cx-right-px", "--cy-px")):
+        out = tmp_path / f"{cx}.yaml"
+        code, _, err = cli("rig", "import", "--rectified", "--focal-px", "700", cx, "640", cxr, "650", cy, "350",
+                           "--baseline-m", "0.12", "--image-size", "1280x720", "-o", out)
+        assert code == 0, err
+        rigs.append(load_rig(out))
+    assert rigs[0] == rigs[1]
+    assert (rigs[1].left.cx_px, rigs[1].right.cx_px, rigs[1].left.cy_px) == (640, 650, 350)
+    code, out, _ = cli("rig", "import", "--help")
+    assert code == 0 and "old spelling --cx still works" in " ".join(out.split())
 
 
 def test_middlebury_import(cli, shared_data, tmp_path):
@@ -84,8 +99,8 @@ def test_scale(cli, tmp_path):
     code, out, err = cli("rig", "scale", tmp_path / "r.yaml", "--image-size", "640x360", "-o", tmp_path / "s.yaml")
     assert code == 0, err
     s = load_rig(tmp_path / "s.yaml")
-    assert str(s.image_size) == "640x360" and s.left.fx == pytest.approx(1050.2 / 2)
-    assert s.left.cx == pytest.approx((641.7 + 0.5) / 2 - 0.5)
+    assert str(s.image_size) == "640x360" and s.left.fx_px == pytest.approx(1050.2 / 2)
+    assert s.left.cx_px == pytest.approx((641.7 + 0.5) / 2 - 0.5)
     one_line_error(*cli("rig", "scale", tmp_path / "r.yaml", "--image-size", "640x480", "-o", tmp_path / "t.yaml"),
                    "aspect ratio")
     pi, pe = write_like_stereo_calib(tmp_path / "cv", make_rig())
@@ -156,10 +171,10 @@ def test_bad_input_one_line_exit_2(cli, tmp_path, case):
 
 
 @pytest.mark.parametrize("argv,needle", [
-    (["--focal-px", "700", "--cx", "640", "--cy", "360"], "--baseline-m: required for a rectified rig"),
-    (["--cx", "640", "--cy", "360", "--baseline-m", "0.1"], "--focal-px: required for a rectified rig"),
-    (["--focal-px", "700", "--cx", "640", "--cy", "360", "--baseline-m", "-0.1"], "--baseline-m: must be > 0"),
-    (["--focal-px", "-700", "--cx", "640", "--cy", "360", "--baseline-m", "0.1"], "--focal-px: "),
+    (["--focal-px", "700", "--cx-px", "640", "--cy-px", "360"], "--baseline-m: required for a rectified rig"),
+    (["--cx-px", "640", "--cy-px", "360", "--baseline-m", "0.1"], "--focal-px: required for a rectified rig"),
+    (["--focal-px", "700", "--cx-px", "640", "--cy-px", "360", "--baseline-m", "-0.1"], "--baseline-m: must be > 0"),
+    (["--focal-px", "-700", "--cx-px", "640", "--cy-px", "360", "--baseline-m", "0.1"], "--focal-px: "),
 ])
 def test_rectified_errors_name_the_flag(cli, tmp_path, argv, needle):
     """The library names its parameter (focal_px, baseline_m); the CLI says the flag."""

@@ -57,8 +57,8 @@ def results(shared_data):
         fixes = {m: locate_pair(rig, left, right, boxes, method=m,
                                 options=LocateOptions(min_distance_m=MIN_DISTANCE_M))
                  for m in ("match", "naive")}
-        f, B = rig.left.fx, rig.baseline_m
-        doffs = rig.right.cx - rig.left.cx
+        f, B = rig.left.fx_px, rig.baseline_m
+        doffs = rig.right.cx_px - rig.left.cx_px
         truth = []
         for b in boxes:
             u, v = b.bottom_mid_px

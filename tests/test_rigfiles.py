@@ -208,8 +208,8 @@ def test_opencv_real_intrinsics_file(shared_data, tmp_path):
     fs.write("R", np.eye(3)), fs.write("T", np.array([[-3.344], [0.042], [0.053]]) * 0.025)
     fs.release()
     rig = read_opencv_rig(shared_data / "opencv_stereo_chessboard" / "intrinsics.yml", pe, image_size=(640, 480))
-    assert rig.left.fx == pytest.approx(534.80326845051309)
-    assert (rig.left.cx, rig.left.cy, rig.right.cx, rig.right.cy) == pytest.approx(
+    assert rig.left.fx_px == pytest.approx(534.80326845051309)
+    assert (rig.left.cx_px, rig.left.cy_px, rig.right.cx_px, rig.right.cy_px) == pytest.approx(
         (335.68643204394891, 240.66183054066337, 334.55744527912015, 242.05324573376600))
     assert rig.left.dist == pytest.approx([0.29589439552724328, -1.0354662043042675, 0, 0, 0])
     assert rig.right.dist[0] == pytest.approx(-0.16916358306948096)
@@ -520,7 +520,7 @@ def test_middlebury_calib_files(shared_data, scene):
     p = shared_data / "middlebury2014_trainingQ" / scene / "calib.txt"
     rig = rig_from_middlebury_calib(p)
     assert rig.image_size == ImageSize(W, H)
-    assert (rig.left.fx, rig.left.cx, rig.left.cy, rig.right.cx) == pytest.approx((f, cx0, cy0, cx1))
+    assert (rig.left.fx_px, rig.left.cx_px, rig.left.cy_px, rig.right.cx_px) == pytest.approx((f, cx0, cy0, cx1))
     assert rig.baseline_m == pytest.approx(b / 1000)
     assert np.array_equal(rig.R_right_left, np.eye(3)) and rig.t_right_left_m[0] < 0
     assert load_rig(p.parent).left == rig.left
@@ -531,7 +531,7 @@ def test_middlebury_irregular_and_bad(tmp_path):
     p.write_text("cam0=[100 0 50;0 100 40;0 0 1]\n\n   cam1= [ 100 0 60 ; 0 100 40 ; 0 0 1 ]  \n"
                  " doffs= 10 \nbaseline=  120.5\n width=101\n height= 81\nisint=0\n")
     rig = rig_from_middlebury_calib(p)
-    assert rig.baseline_m == pytest.approx(0.1205) and rig.right.cx == 60 and rig.image_size == ImageSize(101, 81)
+    assert rig.baseline_m == pytest.approx(0.1205) and rig.right.cx_px == 60 and rig.image_size == ImageSize(101, 81)
     p.write_text("cam0=[100 0 50;0 100 40;0 0 1]\ncam1=[100 0 60;0 100 40;0 0 1]\ndoffs=3\nbaseline=100\n")
     with pytest.warns(RigFileWarning, match="doffs"):
         assert rig_from_middlebury_calib(p).image_size is None
@@ -556,7 +556,7 @@ def test_middlebury_irregular_and_bad(tmp_path):
 def test_rectified_rig():
     rig = rig_rectified(focal_px=700.0, cx_px=320.0, cy_px=240.0, baseline_m=0.12, cx_right_px=330.0,
                         image_size=(640, 480))
-    assert rig.baseline_m == pytest.approx(0.12) and rig.right.cx == 330 and rig.left.cx == 320
+    assert rig.baseline_m == pytest.approx(0.12) and rig.right.cx_px == 330 and rig.left.cx_px == 320
     assert not rig.left.has_distortion
     with pytest.raises(ValidationError) as e:
         rig_rectified(focal_px=700.0, cx_px=320.0, cy_px=240.0, baseline_m=-0.1)
@@ -699,8 +699,8 @@ def test_more_matlab_errors(tmp_path):
     for i, cam in ((1, rig.left), (2, rig.right)):
         c = dict(s[f"CameraParameters{i}"])
         del c["IntrinsicMatrix"]
-        c["FocalLength"] = np.array([cam.fx, cam.fy])
-        c["PrincipalPoint"] = np.array([cam.cx + 1, cam.cy + 1])
+        c["FocalLength"] = np.array([cam.fx_px, cam.fy_px])
+        c["PrincipalPoint"] = np.array([cam.cx_px + 1, cam.cy_px + 1])
         s[f"CameraParameters{i}"] = c
     scipy.io.savemat(str(p), s)
     close(read_matlab_rig(p), rig, MATLAB_TOL)

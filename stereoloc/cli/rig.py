@@ -32,7 +32,7 @@ Examples:
   stereoloc rig show calib/rigs/seed_table2_1280x720.yaml
   stereoloc rig import --opencv intrinsics.yml extrinsics.yml --image-size 640x480 --translation-unit mm -o rig.yaml
   stereoloc rig import --matlab stereoParams.mat --height-m 1.0 --pitch-deg 5 -o rig.yaml
-  stereoloc rig import --rectified --focal-px 700 --cx 640 --cy 360 --baseline-m 0.12 --image-size 1280x720 -o zed.yaml
+  stereoloc rig import --rectified --focal-px 700 --cx-px 640 --cy-px 360 --baseline-m 0.12 --image-size 1280x720 -o zed.yaml
   stereoloc rig export rig.yaml --to ros ros_calib/
   stereoloc rig scale rig.yaml --image-size 640x360 -o rig_640.yaml
 """
@@ -66,13 +66,17 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     src.add_argument("--kalibr", metavar="CAMCHAIN", help="Kalibr camchain.yaml")
     src.add_argument("--middlebury", metavar="CALIB", help="Middlebury calib.txt (already rectified)")
     src.add_argument("--rectified", action="store_true",
-                     help="an already-rectified rig from --focal-px --cx [--cx-right] --cy --baseline-m")
+                     help="an already-rectified rig from --focal-px --cx-px [--cx-right-px] --cy-px --baseline-m")
     src.add_argument("--any", metavar="RIG", help="any importable file or folder (format detected)")
     i.add_argument("--focal-px", type=float, help="--rectified: focal length, pixels")
-    i.add_argument("--cx", type=float, metavar="CX0", help="--rectified: left principal point x, pixels")
-    i.add_argument("--cx-right", type=float, metavar="CX1", help="--rectified: right principal point x "
-                   "(default: same as --cx)")
-    i.add_argument("--cy", type=float, help="--rectified: principal point y, pixels")
+    # --cx, --cx-right, --cy: the spellings before 0.2.0, kept as aliases (CHANGELOG.md)
+    i.add_argument("--cx-px", "--cx", dest="cx_px", type=float, metavar="CX0",
+                   help="--rectified: left principal point x, pixels (old spelling --cx still works)")
+    i.add_argument("--cx-right-px", "--cx-right", dest="cx_right_px", type=float, metavar="CX1",
+                   help="--rectified: right principal point x, pixels (default: same as --cx-px; "
+                        "old spelling --cx-right still works)")
+    i.add_argument("--cy-px", "--cy", dest="cy_px", type=float, metavar="CY",
+                   help="--rectified: principal point y, pixels (old spelling --cy still works)")
     i.add_argument("--baseline-m", type=float, help="--rectified: baseline, metres")
     _add_size_unit(i)
     i.add_argument("--height-m", type=float, help="add a mount: left optical centre's height above ground, m")
@@ -110,9 +114,9 @@ def describe_rig(rig) -> str:
     lines.append(f"image size      {size if size is not None else 'unknown (taken from the first pair)'}")
     for name in ("left", "right"):
         c = getattr(rig, name)
-        lines.append(f"{name:<6}  focal   fx {c.fx:.3f} px, fy {c.fy:.3f} px"
+        lines.append(f"{name:<6}  focal   fx {c.fx_px:.3f} px, fy {c.fy_px:.3f} px"
                      + (f", skew {c.K[0, 1]:.4g}" if c.K[0, 1] else ""))
-        lines.append(f"        centre  cx {c.cx:.3f} px, cy {c.cy:.3f} px (pixel-centre coordinates)")
+        lines.append(f"        centre  cx {c.cx_px:.3f} px, cy {c.cy_px:.3f} px (pixel-centre coordinates)")
         d = ", ".join(f"{v:.6g}" for v in c.dist)
         lines.append(f"        dist    {c.distortion_model}: [{d}]")
     t = rig.t_right_left_m
@@ -124,7 +128,7 @@ def describe_rig(rig) -> str:
     rv = Rotation.from_matrix(R).as_rotvec(degrees=True)
     lines.append(f"rotation        {rig.rotation_angle_deg:.4f} deg between the cameras "
                  f"(rotation vector [{rv[0]:.4f}, {rv[1]:.4f}, {rv[2]:.4f}] deg)")
-    fB = 0.5 * (rig.left.fx + rig.right.fx) * rig.baseline_m
+    fB = 0.5 * (rig.left.fx_px + rig.right.fx_px) * rig.baseline_m
     res = "; ".join(f"at {z:g} m {fB / z:.1f} px (1 px = {z * z / fB * 100:.1f} cm)" for z in (2.0, 5.0, 10.0))
     lines.append(f"disparity       {res}")
     if rig.mount is not None:
@@ -151,7 +155,7 @@ def describe_rig(rig) -> str:
 
 #: A library error's ``field`` (the parameter's name) -> the flag of this command that set it.
 #: Only errors without a ``source`` are mapped: in a file's error the field is the file's key.
-FLAG_OF_FIELD = {"focal_px": "--focal-px", "cx_px": "--cx", "cy_px": "--cy", "cx_right_px": "--cx-right",
+FLAG_OF_FIELD = {"focal_px": "--focal-px", "cx_px": "--cx-px", "cy_px": "--cy-px", "cx_right_px": "--cx-right-px",
                  "baseline_m": "--baseline-m", "translation_unit": "--translation-unit", "to": "--to"}
 
 
@@ -184,7 +188,7 @@ def _import(args):
 
     size = _size(args.image_size)
     if not args.rectified:
-        for flag in ("focal_px", "cx", "cx_right", "cy", "baseline_m"):
+        for flag in ("focal_px", "cx_px", "cx_right_px", "cy_px", "baseline_m"):
             if getattr(args, flag) is not None:
                 raise ValidationError("only with --rectified", field="--" + flag.replace("_", "-"))
     if args.opencv:
@@ -198,8 +202,8 @@ def _import(args):
     elif args.middlebury:
         rig = rf.rig_from_middlebury_calib(args.middlebury)
     elif args.rectified:
-        rig = rig_rectified(focal_px=args.focal_px, cx_px=args.cx, cy_px=args.cy, baseline_m=args.baseline_m,
-                            cx_right_px=args.cx_right, image_size=size)
+        rig = rig_rectified(focal_px=args.focal_px, cx_px=args.cx_px, cy_px=args.cy_px, baseline_m=args.baseline_m,
+                            cx_right_px=args.cx_right_px, image_size=size)
     else:
         rig = rf.load_rig(args.any, image_size=size, translation_unit=args.translation_unit)
     if size is not None and rig.image_size is None:
@@ -266,5 +270,5 @@ def _run(args) -> int:
                               field="--from-size")
     new = rig.scaled(_size(args.image_size))
     out = rf.save_rig(new, args.output, note=f"scaled from {rig.image_size} to {new.image_size}")
-    print(f"wrote {out} ({rig.image_size} -> {new.image_size}, fx {rig.left.fx:.2f} -> {new.left.fx:.2f} px)")
+    print(f"wrote {out} ({rig.image_size} -> {new.image_size}, fx {rig.left.fx_px:.2f} -> {new.left.fx_px:.2f} px)")
     return 0

@@ -176,7 +176,7 @@ def shade(ctx, prims, o, dx, dy, dz, tb, ob, cam, ss):
     Dh = D[hit]
     th = tf[hit]
     Ph = o + Dh * th[:, None]
-    pix_rad = 1.0 / (cam.fx * ss)
+    pix_rad = 1.0 / (cam.fx_px * ss)
     n = np.zeros_like(Ph)
     alb = np.zeros((len(hit), 3), F32)
     mats, starts = np.unique(kind, return_index=True)

@@ -79,7 +79,7 @@ def write_kalibr_rig(rig: StereoRig, path: str | os.PathLike) -> Path:
         c: dict[str, Any] = {}
         if key == "cam1":
             c["T_cn_cnm1"] = rig.T_right_left.tolist()
-        c.update({"camera_model": "pinhole", "intrinsics": [cam.fx, cam.fy, cam.cx, cam.cy],
+        c.update({"camera_model": "pinhole", "intrinsics": [cam.fx_px, cam.fy_px, cam.cx_px, cam.cy_px],
                   "distortion_model": dm, "distortion_coeffs": [float(x) for x in D],
                   "cam_overlaps": [1 if key == "cam0" else 0],
                   "rostopic": f"/{key}/image_raw"})
