@@ -94,7 +94,7 @@ def seed_dlls(uv):
 
 def accuracy(n_poses: int, jitter_m: float):
     from stereoloc import navline as nl
-    from stereoloc.frames import T_alley_ground, transform_points
+    from stereoloc.frames import T_alley_G, transform_points
     from stereoloc.sim import CameraPose, OrchardParams, orchard_scene, render_pair
     from stereoloc.sim.rigs import example_rig
 
@@ -126,15 +126,15 @@ def accuracy(n_poses: int, jitter_m: float):
             nl.navline_image(uv, classify="reference", refine=False).labels == rows))
         nav = nl.navline_ground(true_axes, parallel=True)
         rec["true axes"].append((abs(nav.heading_deg - yaw), abs(nav.offset_m - off)))
-        T_gc = pair.rig.mount.T_ground_cam()
-        nav = nl.navline_ground(nl.ground_from_pixels(uv, pair.rig.left, T_gc))
+        T_G_cam = pair.rig.mount.T_G_cam()
+        nav = nl.navline_ground(nl.ground_from_pixels(uv, pair.rig.left, T_G_cam))
         rec["mono"].append((abs(nav.heading_deg - yaw), abs(nav.offset_m - off)))
         img = nl.navline_image(uv)
         sl, sr, sc = seed_dlls(uv)
-        g = nl.ground_line_from_image(sc, pair.rig.left, T_gc, v_px=(0.6 * H, H - 1.0))
+        g = nl.ground_line_from_image(sc, pair.rig.left, T_G_cam, v_px=(0.6 * H, H - 1.0))
         h, o = nl.heading_offset(g)
         rec["seed bisector on ground"].append((abs(h - yaw), abs(o - off)))
-        T_AG = T_alley_ground(yaw, off, 0.0)
+        T_AG = T_alley_G(yaw, off, 0.0)
         for r, side, x_A, seed_line in ((0, "left", -1.5, sl), (1, "right", 1.5, sr)):
             P = np.zeros((np.sum(rows == r), 3))
             P[:, [0, 2]] = true_axes[rows == r]
@@ -162,7 +162,7 @@ def pooled(n_frames: int, seeds):
             axes = located(pair)[0]
             p = fp.pose
             pts.append(axes)
-            T2s.append(nl.T2_alley_ground(p.yaw_deg, p.offset_m, p.forward_m))
+            T2s.append(nl.T2_alley_G(p.yaw_deg, p.offset_m, p.forward_m))
             nav = nl.navline_ground(axes, parallel=True)
             if nav.centre is not None:
                 single.append((abs(nav.heading_deg - p.yaw_deg), abs(nav.offset_m - p.offset_m)))
@@ -196,7 +196,7 @@ def bias_table():
             pose = CameraPose(yaw_deg=yaw, offset_m=off)
             B = nl.bisector(image_line(pose, -1.5), image_line(pose, 1.5))
             C = image_line(pose, 0.0)
-            g = nl.ground_line_from_image(B, cam, pose.mount().T_ground_cam(), v_px=(0.6 * H, H - 1.0))
+            g = nl.ground_line_from_image(B, cam, pose.mount().T_G_cam(), v_px=(0.6 * H, H - 1.0))
             h, o = nl.heading_offset(g)
             out.append((yaw, off, B.angle_deg - C.angle_deg, h - yaw, o, o - off))
     return out
@@ -204,13 +204,13 @@ def bias_table():
 
 def speed(repeats: int):
     from stereoloc import navline as nl
-    from stereoloc.frames import T_alley_ground, invert_T, transform_points
+    from stereoloc.frames import T_alley_G, invert_T, transform_points
 
     rng = np.random.default_rng(0)
     z = np.arange(1.5, 16.0, 1.6)
     pA = np.concatenate([np.stack([np.full_like(z, -1.5), np.zeros_like(z), z], 1),
                          np.stack([np.full_like(z, 1.5), np.zeros_like(z), z + 0.7], 1)])
-    p = transform_points(invert_T(T_alley_ground(5.0, 0.2)), pA)[:, [0, 2]] + rng.normal(0, 0.03, (2 * len(z), 2))
+    p = transform_points(invert_T(T_alley_G(5.0, 0.2)), pA)[:, [0, 2]] + rng.normal(0, 0.03, (2 * len(z), 2))
     uv = np.stack([640 + 800 * p[:, 0] / p[:, 1], 360 + 800 / p[:, 1]], 1)
     out = []
     for name, fn in (("navline_ground", lambda: nl.navline_ground(p)),

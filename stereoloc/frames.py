@@ -25,11 +25,13 @@ __all__ = [
     "T_G_cam_from_mount",
     "mount_from_R_G_cam",
     # deprecated aliases (0.2.0), removed in 0.3.0
+    "T_alley_ground",
+    "T2_alley_ground",
     "R_ground_cam_from_mount",
     "T_ground_cam_from_mount",
     "mount_from_R_ground_cam",
-    "T_alley_ground",
-    "T2_alley_ground",
+    "T_alley_G",
+    "T2_alley_G",
     "contact_from_axis",
     "axis_from_contact",
 ]
@@ -150,10 +152,10 @@ T_ground_cam_from_mount = T_G_cam_from_mount
 mount_from_R_ground_cam = mount_from_R_G_cam
 
 
-def T_alley_ground(yaw_deg: float, offset_m: float, forward_m: float = 0.0) -> np.ndarray:
-    """``T_alley_ground`` (4, 4): ground frame G -> alley frame A.
+def T_alley_G(yaw_deg: float, offset_m: float, forward_m: float = 0.0) -> np.ndarray:
+    """``T_alley_G`` (4, 4): ground frame G -> alley frame.
 
-    A has its origin on the ground on the alley's centre line, x right, y down, z along the
+    The alley frame has its origin on the ground on the alley's centre line, x right, y down, z along the
     rows. G is turned by ``yaw_deg`` (> 0 right of the rows, about the down axis) and sits
     ``offset_m`` right of the centre line, ``forward_m`` along it.
     """
@@ -180,11 +182,16 @@ def axis_from_contact(contact_xz_m: np.ndarray, radius_m: np.ndarray | float) ->
     return c * (1.0 + r / n)
 
 
-def T2_alley_ground(yaw_deg: float, offset_m: float, forward_m: float = 0.0) -> np.ndarray:
-    """The (x, z) part of :func:`T_alley_ground` as a 3x3 2D transform:
-    ``[x_A, z_A, 1] = T2 @ [x_G, z_G, 1]``."""
-    T = T_alley_ground(yaw_deg, offset_m, forward_m)
+def T2_alley_G(yaw_deg: float, offset_m: float, forward_m: float = 0.0) -> np.ndarray:
+    """The (x, z) part of :func:`T_alley_G` as a 3x3 2D transform ``T2_alley_G``:
+    ``[x_alley, z_alley, 1] = T2_alley_G @ [x_G, z_G, 1]``."""
+    T_alley_G_3d = T_alley_G(yaw_deg, offset_m, forward_m)
     T2 = np.eye(3)
-    T2[np.ix_([0, 1], [0, 1])] = T[np.ix_([0, 2], [0, 2])]
-    T2[[0, 1], 2] = T[[0, 2], 3]
+    T2[np.ix_([0, 1], [0, 1])] = T_alley_G_3d[np.ix_([0, 2], [0, 2])]
+    T2[[0, 1], 2] = T_alley_G_3d[[0, 2], 3]
     return T2
+
+
+# Deprecated since 0.2.0 (the ground frame is ``G`` in names); removed in 0.3.0.
+T_alley_ground = T_alley_G
+T2_alley_ground = T2_alley_G

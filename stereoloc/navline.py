@@ -15,7 +15,7 @@ Two methods:
   (angle from the centre line's forward direction to the camera's forward axis, > 0 when the
   camera is turned right, towards +x), ``offset_m`` (the camera's perpendicular distance from
   the centre line, > 0 right of it) and ``spacing_m``. Those are exactly the ``yaw_deg`` and
-  ``offset_m`` of :func:`stereoloc.frames.T_alley_ground`.
+  ``offset_m`` of :func:`stereoloc.frames.T_alley_G`.
 
 Several frames: :func:`pool_frames` brings several frames' points into the newest frame's G from
 their poses, and :func:`navline_pooled` fits them and gives every frame's heading and offset.
@@ -28,7 +28,7 @@ every name it had: :mod:`stereoloc.lines` (``Line2D``, ``fit_line``, ``fit_line_
 ``fit_parallel_lines``, ``bisector``, ``bisector_slope_seed``, ``deviation_deg``),
 :mod:`stereoloc.rowsplit` (``classify_reference``, ``classify_kmeans``, ``lateral_direction``),
 :mod:`stereoloc.ground` (``ground_from_pixels``, ``ground_line_from_image``) and
-:mod:`stereoloc.frames` (``T2_alley_ground``).
+:mod:`stereoloc.frames` (``T2_alley_G``).
 
 Values are frozen dataclasses (:class:`~stereoloc.lines.Line2D`, :class:`RowFit`,
 :class:`NavLine`, :class:`PooledNavLine`); stages are functions. A failure is a ``status`` on
@@ -47,7 +47,7 @@ from typing import Sequence
 import numpy as np
 
 from .errors import ValidationError
-from .frames import T2_alley_ground
+from .frames import T2_alley_G, T2_alley_ground  # noqa: F401  (T2_alley_ground: deprecated alias, 0.2.0)
 from .ground import ground_from_pixels, ground_line_from_image
 from .lines import (FRAMES, Line2D, as_points_2d, bisector, bisector_slope_seed, deviation_deg,
                     fit_line, fit_line_ransac, fit_parallel_lines, right_normal, rms_distance)
@@ -80,7 +80,7 @@ __all__ = [
     "navline_pooled",
     "image_rows",
     "compare_with_marked",
-    "T2_alley_ground",
+    "T2_alley_G",
     "ground_line_from_image",
     "ground_from_pixels",
 ]
@@ -221,7 +221,7 @@ def heading_offset(centre: Line2D) -> tuple[float, float]:
     axis, > 0 when the camera is turned right; ``offset_m`` is the camera's signed
     perpendicular distance from the line, > 0 when it is right of it. For rows along the alley
     frame's z axis, these are the ``yaw_deg`` and ``offset_m`` of
-    :func:`stereoloc.frames.T_alley_ground`.
+    :func:`stereoloc.frames.T_alley_G`.
     """
     if centre.frame != "ground":
         raise ValidationError("heading and offset need a ground-frame line", field="frame")
@@ -552,7 +552,7 @@ def navline_ground(xz_m, *, classify: str = "side", reference_m: float | None = 
 
 
 # -- several frames ---------------------------------------------------------------------------
-def pool_frames(points_per_frame: Sequence[np.ndarray], T2_common_ground: Sequence[np.ndarray],
+def pool_frames(points_per_frame: Sequence[np.ndarray], T2_common_G: Sequence[np.ndarray],
                 *, target: int = -1) -> tuple[np.ndarray, np.ndarray]:
     """Bring several frames' ground points into one frame's G for accumulation.
 
@@ -560,9 +560,9 @@ def pool_frames(points_per_frame: Sequence[np.ndarray], T2_common_ground: Sequen
     ----------
     points_per_frame : sequence of (Nk, 2) float
         Each frame's trunk positions in its own G.
-    T2_common_ground : sequence of (3, 3) float
+    T2_common_G : sequence of (3, 3) float
         Each frame's camera pose as a 2D transform from its G to a common frame (the alley,
-        or an odometry frame), e.g. :func:`T2_alley_ground`.
+        or an odometry frame), e.g. :func:`T2_alley_G`.
     target : int
         Which frame's G to express the points in (default: the newest).
 
@@ -574,14 +574,14 @@ def pool_frames(points_per_frame: Sequence[np.ndarray], T2_common_ground: Sequen
     frame_index : (sum Nk,) int
         The frame each point came from.
     """
-    if len(points_per_frame) != len(T2_common_ground):
-        raise ValidationError(f"{len(points_per_frame)} point sets but {len(T2_common_ground)} "
+    if len(points_per_frame) != len(T2_common_G):
+        raise ValidationError(f"{len(points_per_frame)} point sets but {len(T2_common_G)} "
                               "poses", field="poses")
     if len(points_per_frame) == 0:
         return np.zeros((0, 2)), np.zeros(0, int)
-    T2_target_common = np.linalg.inv(np.asarray(T2_common_ground[target], dtype=float))
+    T2_target_common = np.linalg.inv(np.asarray(T2_common_G[target], dtype=float))
     out, idx = [], []
-    for k, (pts, T2_common_frame) in enumerate(zip(points_per_frame, T2_common_ground)):
+    for k, (pts, T2_common_frame) in enumerate(zip(points_per_frame, T2_common_G)):
         pts = as_points_2d(pts)
         T2_target_frame = T2_target_common @ np.asarray(T2_common_frame, dtype=float)
         out.append(pts @ T2_target_frame[:2, :2].T + T2_target_frame[:2, 2])
@@ -628,7 +628,7 @@ class PooledNavLine:
         return np.bincount(self.frame_index, minlength=len(self.order))
 
 
-def navline_pooled(xz_per_frame: Sequence[np.ndarray], T2_common_ground: Sequence[np.ndarray],
+def navline_pooled(xz_per_frame: Sequence[np.ndarray], T2_common_G: Sequence[np.ndarray],
                    *, order_keys: Sequence[float] | None = None, **options) -> PooledNavLine:
     """Rows and centre line from several frames' trunks, with every frame's heading and offset.
 
@@ -636,7 +636,7 @@ def navline_pooled(xz_per_frame: Sequence[np.ndarray], T2_common_ground: Sequenc
     ----------
     xz_per_frame : sequence of (Nk, 2) float
         Each frame's trunk positions in its own G (as for :func:`navline_ground`).
-    T2_common_ground : sequence of (3, 3) float
+    T2_common_G : sequence of (3, 3) float
         Each frame's pose, a 2D transform from its G to a common frame (:func:`pool_frames`).
     order_keys : sequence of K numbers, optional
         Sort keys of the frames (time, or the row of a poses file); the largest is the newest.
@@ -644,13 +644,13 @@ def navline_pooled(xz_per_frame: Sequence[np.ndarray], T2_common_ground: Sequenc
     **options
         Passed to :func:`navline_ground`.
     """
-    if len(xz_per_frame) != len(T2_common_ground):
-        raise ValidationError(f"{len(xz_per_frame)} point sets but {len(T2_common_ground)} "
+    if len(xz_per_frame) != len(T2_common_G):
+        raise ValidationError(f"{len(xz_per_frame)} point sets but {len(T2_common_G)} "
                               "poses", field="poses")
     k = len(xz_per_frame)
     order = (np.arange(k) if order_keys is None
              else np.argsort(np.asarray(order_keys), kind="stable").astype(int))
-    T2s = [np.asarray(T2_common_ground[i], dtype=float) for i in order]
+    T2s = [np.asarray(T2_common_G[i], dtype=float) for i in order]
     points, frame_index = pool_frames([xz_per_frame[i] for i in order], T2s)
     nav = navline_ground(points, **options)
     heading = np.full(k, math.nan)

@@ -4,8 +4,8 @@ import pytest
 
 from stereoloc import Board, CameraModel, Detection, Mount, StereoRig, ValidationError
 from stereoloc.board import board_from_dict, board_to_dict
-from stereoloc.frames import (T_from_Rt, T_ground_cam_from_mount, axis_from_contact, contact_from_axis,
-                              invert_T, mount_from_R_ground_cam, orthonormalize, rot_y, transform_points)
+from stereoloc.frames import (T_from_Rt, T_G_cam_from_mount, axis_from_contact, contact_from_axis,
+                              invert_T, mount_from_R_G_cam, orthonormalize, rot_y, transform_points)
 from stereoloc.io.jsonio import dumps
 
 K = np.array([[900.0, 0, 640], [0, 900.0, 360], [0, 0, 1]])
@@ -77,13 +77,13 @@ def test_scaled_camera_keeps_rays():
 
 def test_mount_signs():
     # pitch > 0 looks down: a point straight ahead on the optical axis is below the camera
-    T = T_ground_cam_from_mount(1.0, 10.0, 0.0)
+    T = T_G_cam_from_mount(1.0, 10.0, 0.0)
     p = transform_points(T, [0, 0, 5.0])
     assert p[1] > -1.0 and p[2] > 0
     # roll > 0: right side down -> a point on the camera's +x axis is lower (larger y) in G
-    T = T_ground_cam_from_mount(1.0, 0.0, 10.0)
+    T = T_G_cam_from_mount(1.0, 0.0, 10.0)
     assert transform_points(T, [1.0, 0, 0])[1] > -1.0
-    assert mount_from_R_ground_cam(T_ground_cam_from_mount(1.2, 5.0, -2.0)[:3, :3]) == pytest.approx((5.0, -2.0))
+    assert mount_from_R_G_cam(T_G_cam_from_mount(1.2, 5.0, -2.0)[:3, :3]) == pytest.approx((5.0, -2.0))
     with pytest.raises(ValidationError):
         Mount(height_m=-1)
     with pytest.raises(ValidationError):

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from stereoloc.errors import LocalisationError, ValidationError
-from stereoloc.frames import T_ground_cam_from_mount, invert_T, transform_points
+from stereoloc.frames import T_G_cam_from_mount, invert_T, transform_points
 from stereoloc.ground import fit_ground_plane, ground_from_mount, ground_from_plane, ground_points
 from stereoloc.rectification import rectify
 from stereoloc.rig import Mount
@@ -22,14 +22,14 @@ def ground_cloud(mount: Mount, n=3000, noise_m=0.005, n_out=600, seed=0):
     rng = np.random.default_rng(seed)
     g = np.stack([rng.uniform(-3, 3, n), rng.normal(0, noise_m, n), rng.uniform(2, 10, n)], axis=1)
     out = np.stack([rng.uniform(-3, 3, n_out), -rng.uniform(0.1, 1.5, n_out), rng.uniform(2, 10, n_out)], axis=1)
-    T_cam_g = invert_T(T_ground_cam_from_mount(mount.height_m, mount.pitch_deg, mount.roll_deg))
+    T_cam_g = invert_T(T_G_cam_from_mount(mount.height_m, mount.pitch_deg, mount.roll_deg))
     return transform_points(T_cam_g, np.concatenate([g, out])), n
 
 
 def test_from_mount_is_the_conventions_transform():
     m = Mount(1.2, 4.0, -1.5)
     g = ground_from_mount(m)
-    assert np.allclose(g.T_ground_cam, T_ground_cam_from_mount(1.2, 4.0, -1.5))
+    assert np.allclose(g.T_ground_cam, T_G_cam_from_mount(1.2, 4.0, -1.5))
     assert g.source == "mount" and g.mount == m
     assert np.allclose(g.up_cam, -g.T_ground_cam[1, :3])
     with pytest.raises(ValidationError, match="Mount"):

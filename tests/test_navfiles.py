@@ -44,7 +44,7 @@ def test_poses_match_images_by_name_stem_or_number(tmp_path):
     assert poses.order_of("run_b.png") == 1
     assert poses.order_of("x.png") == 2 and poses.order_of("cam/x.png") == 2
     assert poses.order_of("other.png") == -1 and poses.T2_for("other.png") is None
-    np.testing.assert_allclose(poses.T2_for("run_b.png"), nl.T2_alley_ground(2, 0.2, 1))
+    np.testing.assert_allclose(poses.T2_for("run_b.png"), nl.T2_alley_G(2, 0.2, 1))
 
 
 def test_trunk_table_mixed_axis_and_contact(tmp_path):

@@ -2,7 +2,7 @@
 
 Also the modules navline is built of, through its re-exports (stereoloc.lines: Line2D and the
 fits; stereoloc.rowsplit: the row split; the ground helpers of stereoloc.ground and
-frames.T2_alley_ground); test_compatibility_names_are_the_moved_objects pins those names.
+frames.T2_alley_G); test_compatibility_names_are_the_moved_objects pins those names.
 
 Pure geometry first (points generated from known lines, exact expected values, planted
 outliers, rigid-motion properties, degenerate input), then simulator scenes located with
@@ -20,7 +20,7 @@ import pytest
 from stereoloc import navline as nl
 from stereoloc import rowsplit
 from stereoloc.errors import ValidationError
-from stereoloc.frames import T_alley_ground, invert_T, transform_points
+from stereoloc.frames import T_alley_G, invert_T, transform_points
 from stereoloc.io.jsonio import dumps
 from tolerances import HEADING_TOL_DEG, OFFSET_TOL_M
 
@@ -37,7 +37,7 @@ def alley_to_ground(pts_A_xz, yaw_deg, offset_m, forward_m=0.0):
     through stereoloc.frames (3D), independently of navline's 2D helpers."""
     P = np.zeros((len(pts_A_xz), 3))
     P[:, 0], P[:, 2] = pts_A_xz[:, 0], pts_A_xz[:, 1]
-    G = transform_points(invert_T(T_alley_ground(yaw_deg, offset_m, forward_m)), P)
+    G = transform_points(invert_T(T_alley_G(yaw_deg, offset_m, forward_m)), P)
     return G[:, [0, 2]]
 
 
@@ -77,7 +77,7 @@ def assert_finite_json(nav):
 
 # -- signs and exact geometry ------------------------------------------------------------------
 def test_signs_follow_the_alley_frame_exactly():
-    """yaw_deg=+5, offset_m=+0.2 in T_alley_ground -> heading +5, offset +0.2 (issue 8)."""
+    """yaw_deg=+5, offset_m=+0.2 in T_alley_G -> heading +5, offset +0.2 (issue 8)."""
     p, _ = orchard_rows(yaw_deg=5.0, offset_m=0.2)
     nav = nl.navline_ground(p)
     assert nav.status == "ok"
@@ -450,7 +450,7 @@ def test_pooling_frames_gives_the_newest_frames_heading_and_offset():
         zA = fwd + np.array([2.5, 4.5])
         pA = np.concatenate([np.stack([np.full(2, -1.5), zA], 1), np.stack([np.full(2, 1.5), zA + 0.8], 1)])
         pts.append(alley_to_ground(pA, yaw, off, fwd) + rng.normal(0, 0.02, (4, 2)))
-        T2s.append(nl.T2_alley_ground(yaw, off, fwd))
+        T2s.append(nl.T2_alley_G(yaw, off, fwd))
     pooled, k = nl.pool_frames(pts, T2s)
     assert pooled.shape == (16, 2) and list(np.bincount(k)) == [4, 4, 4, 4]
     nav = nl.navline_ground(pooled, parallel=True)
@@ -460,9 +460,9 @@ def test_pooling_frames_gives_the_newest_frames_heading_and_offset():
     M = np.linalg.inv(T2s[0]) @ T2s[-1]
     h0, o0 = nl.heading_offset(nav.centre.transformed(M[:2, :2], M[:2, 2]))
     assert abs(h0 + 4.0) < HEADING_TOL_DEG and abs(o0 - 0.25) < OFFSET_TOL_M
-    # the 2D helper is the (x, z) block of frames.T_alley_ground
+    # the 2D helper is the (x, z) block of frames.T_alley_G
     pA = np.array([[0.3, 7.0]])
-    T = nl.T2_alley_ground(5.0, 0.2, 1.0)
+    T = nl.T2_alley_G(5.0, 0.2, 1.0)
     back = alley_to_ground(pA, 5.0, 0.2, 1.0)
     np.testing.assert_allclose(back @ T[:2, :2].T + T[:2, 2], pA, atol=1e-12)
     assert nl.pool_frames([], [])[0].shape == (0, 2)
@@ -477,7 +477,7 @@ def test_pooled_navline_orders_frames_and_gives_each_frames_pose():
         zA = fwd + np.array([2.5, 4.5])
         pA = np.concatenate([np.stack([np.full(2, -1.5), zA], 1), np.stack([np.full(2, 1.5), zA + 0.8], 1)])
         pts.append(alley_to_ground(pA, yaw, off, fwd))
-        T2s.append(nl.T2_alley_ground(yaw, off, fwd))
+        T2s.append(nl.T2_alley_G(yaw, off, fwd))
     shuffled = [2, 0, 3, 1]
     fit = nl.navline_pooled([pts[i] for i in shuffled], [T2s[i] for i in shuffled],
                             order_keys=shuffled, parallel=True)
@@ -511,7 +511,7 @@ def test_compatibility_names_are_the_moved_objects():
     assert nl.lateral_direction is rowsplit.lateral_direction
     assert nl.ground_from_pixels is ground.ground_from_pixels
     assert nl.ground_line_from_image is ground.ground_line_from_image
-    assert nl.T2_alley_ground is frames.T2_alley_ground
+    assert nl.T2_alley_G is frames.T2_alley_G
     assert nl.SEED_CRITERION_DEG == naveval.SEED_CRITERION_DEG == 4.0
     assert all(hasattr(nl, name) for name in nl.__all__)
 
@@ -607,7 +607,7 @@ def test_simulated_rows_image_method_deviation(yaw_deg, offset_m, seed):
     nav = nl.navline_image(uv)
     assert nav.status == "ok"
     np.testing.assert_array_equal(nav.labels, rows)
-    T_AG = T_alley_ground(yaw_deg, offset_m, pair.pose.forward_m)
+    T_AG = T_alley_G(yaw_deg, offset_m, pair.pose.forward_m)
     for r, side, x_A in ((0, "left", -1.5), (1, "right", 1.5)):
         P = np.zeros((np.sum(rows == r), 3))
         P[:, [0, 2]] = true_axes[rows == r]
@@ -716,7 +716,7 @@ def test_image_bisector_bias_off_centre_matches_the_docs():
         B = nl.bisector(image_line(pose, -1.5), image_line(pose, 1.5))
         C = image_line(pose, 0.0)
         assert B.angle_deg - C.angle_deg == pytest.approx(bias_deg, abs=0.02)
-        g = nl.ground_line_from_image(B, cam, pose.mount().T_ground_cam(), v_px=(0.6 * H, H - 1.0))
+        g = nl.ground_line_from_image(B, cam, pose.mount().T_G_cam(), v_px=(0.6 * H, H - 1.0))
         h, o = nl.heading_offset(g)
         assert o - off == pytest.approx(off_err_m, abs=0.002) and abs(h) < 0.01
         # closed form for a level pinhole camera at height h over rows spacing S apart
@@ -748,13 +748,13 @@ def test_ground_from_pixels_round_trip_and_the_horizon():
 
     cam = example_rig().left
     mount = Mount(1.1, 8.0, -2.0)
-    T_gc = mount.T_ground_cam()
+    T_G_cam = mount.T_G_cam()
     xz = np.array([[-1.5, 3.0], [1.4, 6.0], [0.2, 12.0], [-2.0, 8.5]])
     P = np.zeros((4, 3))
     P[:, [0, 2]] = xz
-    uv = cam.project(transform_points(invert_T(T_gc), P))
-    np.testing.assert_allclose(nl.ground_from_pixels(uv, cam, T_gc), xz, atol=1e-6)
-    sky = nl.ground_from_pixels([[640.0, 10.0], [np.nan, 3.0]], cam, T_gc)
+    uv = cam.project(transform_points(invert_T(T_G_cam), P))
+    np.testing.assert_allclose(nl.ground_from_pixels(uv, cam, T_G_cam), xz, atol=1e-6)
+    sky = nl.ground_from_pixels([[640.0, 10.0], [np.nan, 3.0]], cam, T_G_cam)
     assert np.all(np.isnan(sky))
 
 
@@ -765,7 +765,7 @@ def test_simulated_rows_mono_from_pixels(yaw_deg, offset_m, seed):
     tolerances hold on level, flat ground (they would not with an unknown pitch)."""
     pair = sim_pair(seed, yaw_deg, offset_m, row_jitter_m=0.0)
     _, uv, rows, _ = located(pair)
-    nav = nl.navline_ground(nl.ground_from_pixels(uv, pair.rig.left, pair.rig.mount.T_ground_cam()))
+    nav = nl.navline_ground(nl.ground_from_pixels(uv, pair.rig.left, pair.rig.mount.T_G_cam()))
     assert nav.status == "ok"
     np.testing.assert_array_equal(nav.labels, rows)
     assert abs(nav.heading_deg - yaw_deg) <= HEADING_TOL_DEG

@@ -52,7 +52,7 @@ def test_depth_at_labelled_contacts_matches_truth():
 
 def test_truth_frames_consistent():
     pair = simcache.orchard_pair(yaw_deg=4.0, offset_m=0.3, pitch_deg=3.0, roll_deg=-2.0)
-    T = pair.rig.mount.T_ground_cam()
+    T = pair.rig.mount.T_G_cam()
     for t in pair.truth:
         p_g = T[:3, :3] @ np.array([t.X_m, t.Y_m, t.Z_m]) + T[:3, 3]
         assert np.allclose(p_g, [t.x_m, 0.0, t.z_m], atol=1e-9)
@@ -383,10 +383,10 @@ def test_shaped_trunks_truth_is_exact(shaped_pair):
     scene = pair.scene
     assert all(not t.is_cylinder for t in scene.trunks)
     assert pair.rig.left.dist[0] == pytest.approx(0.8 * simcache.rig("example", (640, 360)).left.dist[0])
-    T_alley_ground = pair.pose.T_alley_ground()
+    T_alley_G = pair.pose.T_alley_G()
     n_checked = 0
     for t, tt in zip(scene.trunks, pair.truth):
-        con_a = T_alley_ground[:3, :3] @ np.array([tt.x_m, 0.0, tt.z_m]) + T_alley_ground[:3, 3]
+        con_a = T_alley_G[:3, :3] @ np.array([tt.x_m, 0.0, tt.z_m]) + T_alley_G[:3, 3]
         # on the elliptic section at the ground
         cth, sth = np.cos(t.section_angle_rad), np.sin(t.section_angle_rad)
         dx, dz = con_a[0] - t.x_m, con_a[2] - t.z_m

@@ -178,7 +178,7 @@ def _on_flat_ground(table, rig_path):
         raise ValidationError("the rig has no mount (height, pitch, roll): mono needs one",
                               source=rig_path, field="mount")
     return table.with_ground(ground.ground_from_pixels(table.uv_px, rig.left,
-                                                       rig.mount.T_ground_cam()), "mono")
+                                                       rig.mount.T_G_cam()), "mono")
 
 
 def _ground_options(args) -> dict:

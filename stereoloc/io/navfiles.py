@@ -8,7 +8,7 @@
 * :func:`read_marked_points`: ``marked.csv`` with ``row,u_px,v_px`` (``row`` = left/right).
 * :func:`read_poses`: ``poses.csv`` with ``frame, yaw_deg, offset_m`` and optionally
   ``forward_m``, ``time_s``, ``image``: the camera's pose in the alley (or an odometry frame),
-  signs as :func:`stereoloc.frames.T_alley_ground`.
+  signs as :func:`stereoloc.frames.T_alley_G`.
 
 Every fault names the file, and the line and column where there is one.
 """
@@ -226,12 +226,12 @@ class Poses:
 
     def T2_for(self, image: str) -> np.ndarray | None:
         """The 2D transform (3, 3) from ``image``'s ground frame to the poses' frame."""
-        from ..frames import T2_alley_ground
+        from ..frames import T2_alley_G
 
         k = self._find(image)
         if k is None:
             return None
-        return T2_alley_ground(float(self.yaw_deg[k]), float(self.offset_m[k]),
+        return T2_alley_G(float(self.yaw_deg[k]), float(self.offset_m[k]),
                                float(self.forward_m[k]))
 
     def order_of(self, image: str) -> int:

@@ -205,23 +205,23 @@ def render_pair(rig: StereoRig, scene: Scene, pose: CameraPose = CameraPose(), *
 
 def _truth(rig, scene, pose, prims, trunk_prim, stats, T_alley_left):
     W, H = rig.image_size.as_tuple()
-    T_ground_alley = invert_T(pose.T_alley_ground())
-    T_left_ground = invert_T(pose.T_ground_cam())
+    T_G_alley = invert_T(pose.T_alley_G())
+    T_left_G = invert_T(pose.T_G_cam())
     n = len(scene.trunks)
     if n == 0:
         return ()
     ax_alley = np.array([[t.x_m, 0.0, t.z_m] for t in scene.trunks])
-    ax_g = transform_points(T_ground_alley, ax_alley)
+    ax_g = transform_points(T_G_alley, ax_alley)
     # the section's radius on the line from the camera's foot point to the axis (a circle's
     # radius; an ellipse's radius in that direction): the front contact is exact for both
-    foot_alley = pose.T_alley_ground()[:3, 3]
+    foot_alley = pose.T_alley_G()[:3, 3]
     toward = ax_alley[:, [0, 2]] - foot_alley[[0, 2]]
     toward /= np.linalg.norm(toward, axis=1, keepdims=True)
     r = np.array([t.radius_towards(*toward[i]) for i, t in enumerate(scene.trunks)])
     con_xz = contact_from_axis(ax_g[:, [0, 2]], r)
     con_g = np.stack([con_xz[:, 0], np.zeros(n), con_xz[:, 1]], 1)
-    con_cam = transform_points(T_left_ground, con_g)
-    con_alley = transform_points(pose.T_alley_ground(), con_g)
+    con_cam = transform_points(T_left_G, con_g)
+    con_alley = transform_points(pose.T_alley_G(), con_g)
     # contact visibility: the ray to the contact point meets no other object first
     o = T_alley_left[:3, 3]
     vec = con_alley - o

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ValidationError
-from ..frames import T_alley_ground, T_ground_cam_from_mount
+from ..frames import T_alley_G, T_G_cam_from_mount
 from ..rig import Mount
 
 __all__ = ["CameraPose", "OrchardParams", "Trunk", "Ellipsoid", "Stake", "Scene", "orchard_scene",
@@ -84,17 +84,26 @@ class CameraPose:
     def mount(self) -> Mount:
         return Mount(self.height_m, self.pitch_deg, self.roll_deg)
 
-    def T_ground_cam(self) -> np.ndarray:
+    def T_G_cam(self) -> np.ndarray:
         """Left camera frame -> ground frame G (4, 4)."""
-        return T_ground_cam_from_mount(self.height_m, self.pitch_deg, self.roll_deg)
+        return T_G_cam_from_mount(self.height_m, self.pitch_deg, self.roll_deg)
 
-    def T_alley_ground(self) -> np.ndarray:
+    def T_alley_G(self) -> np.ndarray:
         """Ground frame G -> alley frame A (4, 4)."""
-        return T_alley_ground(self.yaw_deg, self.offset_m, self.forward_m)
+        return T_alley_G(self.yaw_deg, self.offset_m, self.forward_m)
 
     def T_alley_cam(self) -> np.ndarray:
         """Left camera frame -> alley frame A (4, 4)."""
-        return self.T_alley_ground() @ self.T_ground_cam()
+        return self.T_alley_G() @ self.T_G_cam()
+
+    # Deprecated since 0.2.0 (the ground frame is ``G`` in names); removed in 0.3.0.
+    def T_ground_cam(self) -> np.ndarray:
+        """Deprecated alias of :meth:`T_G_cam`."""
+        return self.T_G_cam()
+
+    def T_alley_ground(self) -> np.ndarray:
+        """Deprecated alias of :meth:`T_alley_G`."""
+        return self.T_alley_G()
 
     def replace(self, **changes) -> "CameraPose":
         return dataclasses.replace(self, **changes)
