@@ -144,6 +144,30 @@ def test_ground_method_annotates_the_image_and_draws_a_top_view(cli, scene):
     assert nav3["left"]["det_ids"] == list(np.flatnonzero(rows == 0))
 
 
+def test_reference_split_flags_carry_their_unit(cli, tmp_path):
+    """--reference-m/--threshold-m (ground) give the same split as the old unit-less spellings;
+    the pixel flags are refused with the ground method, naming the flag."""
+    p, rows = orchard_rows(yaw_deg=3.0, offset_m=0.1, noise_m=0.02, seed=5)
+    write_trunks(tmp_path / "t.csv", p)
+    navs = []
+    for ref, thr in (("--reference", "--threshold"), ("--reference-m", "--threshold-m")):
+        out = tmp_path / f"{ref}.json"
+        code, _, err = cli("navline", "--trunks", tmp_path / "t.csv", "--classify", "reference", "--no-refine",
+                           ref, str(float(p[:, 0].min())), thr, "1.5", "-o", out)
+        assert code == 0, err
+        navs.append(strict_json(out))
+    assert navs[0]["left"]["det_ids"] == navs[1]["left"]["det_ids"] == list(np.flatnonzero(rows == 0))
+    assert navs[0]["params"] == navs[1]["params"] and navs[1]["params"]["threshold"] == 1.5
+    code, out, err = cli("navline", "--trunks", tmp_path / "t.csv", "--classify", "reference",
+                         "--threshold-px", "40", "-o", tmp_path / "bad.json")
+    assert code == 2 and "--threshold-px" in err and "--threshold-m" in err
+    code, out, err = cli("navline", "--trunks", tmp_path / "t.csv", "--threshold", "1", "--threshold-m", "1",
+                         "-o", tmp_path / "bad.json")
+    assert code == 2 and "--threshold" in err
+    code, out, err = cli("navline", "--trunks", tmp_path / "t.csv", "--threshold-m", "-1", "-o", tmp_path / "b.json")
+    assert code == 2 and "--threshold-m" in err
+
+
 def test_ransac_flag_rejects_planted_outliers(cli, tmp_path):
     p, rows = orchard_rows(yaw_deg=-7.0, offset_m=0.25, noise_m=0.03, seed=3)
     weed = alley_to_ground(np.array([[0.0, 6.0]]), -7.0, 0.25)

@@ -53,12 +53,26 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="row split: side of the camera (ground/mono default), 2-means on the "
                         "lateral coordinate (image default) or the seed's reference point + "
                         "threshold")
+    p.add_argument("--reference-m", type=float, metavar="M",
+                   help="--classify reference, ground/mono: the reference point's lateral "
+                        "coordinate x, metres; default: the leftmost point")
+    p.add_argument("--reference-px", type=float, metavar="PX",
+                   help="--classify reference, image: the reference point's u, pixels; default: "
+                        "the leftmost point")
+    p.add_argument("--threshold-m", type=float, metavar="M",
+                   help="--classify reference, ground/mono: lateral threshold from the reference "
+                        "point, metres; default: half the row spacing when known, else half the "
+                        "lateral range")
+    p.add_argument("--threshold-px", type=float, metavar="PX",
+                   help="--classify reference, image: lateral threshold from the reference point, "
+                        "pixels; default: half the points' u range")
+    # the spellings before 0.2.0: their unit is the method's (m for ground/mono, px for image)
     p.add_argument("--reference", type=float, metavar="X",
-                   help="lateral coordinate of the reference point (u_px, or metres across the "
-                        "rows); default: the leftmost point")
+                   help="old spelling of --reference-m / --reference-px (the method's unit); "
+                        "still works")
     p.add_argument("--threshold", type=float, metavar="T",
-                   help="reference threshold (px or m); default: half the row spacing when "
-                        "known, else half the lateral range")
+                   help="old spelling of --threshold-m / --threshold-px (the method's unit); "
+                        "still works")
     p.add_argument("--no-refine", action="store_true",
                    help="keep the first split (no k-lines reassignment to the nearer row): the "
                         "seed's algorithm exactly")
@@ -148,8 +162,9 @@ def _check_args(args) -> None:
     """Option checks that need no file; fills in the default ``--classify``."""
     from ..errors import ValidationError
 
+    _unit_flags(args)
     for flag, v in (("--inlier-m", args.inlier_m), ("--inlier-px", args.inlier_px),
-                    ("--row-spacing-m", args.row_spacing_m), ("--threshold", args.threshold)):
+                    ("--row-spacing-m", args.row_spacing_m), (args.threshold_flag, args.threshold)):
         _positive(v, flag)
     if args.min_points < 2:
         raise ValidationError(f"must be >= 2, got {args.min_points}", field="--min-points")
@@ -165,6 +180,27 @@ def _check_args(args) -> None:
     if args.classify == "side" and args.method == "image":
         raise ValidationError("the side of the camera needs ground positions; use kmeans or "
                               "reference with --method image", field="--classify")
+
+
+def _unit_flags(args) -> None:
+    """Resolve ``--reference[-m|-px]`` / ``--threshold[-m|-px]`` into ``args.reference`` and
+    ``args.threshold`` in the method's unit (m for ground and mono, px for image); the old
+    unit-less spellings keep meaning the method's unit."""
+    from ..errors import ValidationError
+
+    unit, other = ("px", "m") if args.method == "image" else ("m", "px")
+    for name in ("reference", "threshold"):
+        old = getattr(args, name)
+        mine, wrong = getattr(args, f"{name}_{unit}"), getattr(args, f"{name}_{other}")
+        if wrong is not None:
+            raise ValidationError(f"is for --method {'image' if other == 'px' else 'ground or mono'}; "
+                                  f"with --method {args.method} give --{name}-{unit}",
+                                  field=f"--{name}-{other}")
+        if old is not None and mine is not None:
+            raise ValidationError(f"give one of --{name} (old spelling) and --{name}-{unit}",
+                                  field=f"--{name}")
+        setattr(args, f"{name}_flag", f"--{name}" if old is not None else f"--{name}-{unit}")
+        setattr(args, name, mine if mine is not None else old)
 
 
 def _on_flat_ground(table, rig_path):
