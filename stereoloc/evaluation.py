@@ -511,9 +511,9 @@ def match_by_position(truth: Sequence[TruthTrunk], measured: Sequence[MeasuredTr
         if not ts:
             false.extend(ms)
             continue
-        T = np.array([[t.x_m, t.z_m] for t in ts], dtype=float).reshape(-1, 2)
-        M = np.array([[m.x_m, m.z_m] for m in ms], dtype=float).reshape(-1, 2)
-        cost = np.linalg.norm(T[:, None, :] - M[None, :, :], axis=2)
+        xz_truth_m = np.array([[t.x_m, t.z_m] for t in ts], dtype=float).reshape(-1, 2)
+        xz_measured_m = np.array([[m.x_m, m.z_m] for m in ms], dtype=float).reshape(-1, 2)
+        cost = np.linalg.norm(xz_truth_m[:, None, :] - xz_measured_m[None, :, :], axis=2)
         r, k = assign_gated(cost, gate_m)
         used = set(k.tolist())
         for i, j in zip(r.tolist(), k.tolist()):

@@ -389,13 +389,13 @@ class StereoRig:
             object.__setattr__(self, "left", self.left.replace(name="left"))
         if self.right.name != "right":
             object.__setattr__(self, "right", self.right.replace(name="right"))
-        T = _matrix(self.T_right_left, (4, 4), "T_right_left")
-        if not np.allclose(T[3], [0, 0, 0, 1]):
+        T_right_left = _matrix(self.T_right_left, (4, 4), "T_right_left")
+        if not np.allclose(T_right_left[3], [0, 0, 0, 1]):
             raise ValidationError("last row must be [0, 0, 0, 1]", field="T_right_left")
-        check_rotation(T[:3, :3], field="T_right_left.R")
-        if np.linalg.norm(T[:3, 3]) <= 0:
+        check_rotation(T_right_left[:3, :3], field="T_right_left.R")
+        if np.linalg.norm(T_right_left[:3, 3]) <= 0:
             raise ValidationError("baseline is zero", field="T_right_left.t")
-        object.__setattr__(self, "T_right_left", T)
+        object.__setattr__(self, "T_right_left", T_right_left)
         a, b = self.left.image_size, self.right.image_size
         if a is not None and b is not None and a != b:
             raise ValidationError(f"left and right image sizes differ: {a} vs {b}", field="image_size")

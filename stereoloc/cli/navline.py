@@ -245,13 +245,13 @@ def _pooled(args, groups, navfiles):
     from ..errors import ValidationError
 
     poses = navfiles.read_poses(args.poses)
-    T2s = []
+    T2_common_G = []          # per frame: its ground frame G -> the poses' common frame
     for g in groups:
-        T2 = poses.T2_for(g.image)
-        if T2 is None:
+        T2_common_frame = poses.T2_for(g.image)
+        if T2_common_frame is None:
             raise ValidationError(f"no pose for image {g.image!r}", field="frame").with_source(args.poses)
-        T2s.append(T2)
-    fit = nl.navline_pooled([g.xz_m for g in groups], T2s,
+        T2_common_G.append(T2_common_frame)
+    fit = nl.navline_pooled([g.xz_m for g in groups], T2_common_G,
                             order_keys=[poses.order_of(g.image) for g in groups],
                             **_ground_options(args))
     used = [groups[i] for i in fit.order]

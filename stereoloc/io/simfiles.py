@@ -54,7 +54,7 @@ def _csv_text(columns, rows) -> str:
 
 
 def truth_csv_text(truth) -> str:
-    """``truth.csv`` content for a sequence of :class:`~stereoloc.sim.TrunkTruth`."""
+    """``truth.csv`` content for a sequence of :class:`~stereoloc.sim.RenderedTrunk`."""
     from ..sim.orchard import TRUTH_COLUMNS
 
     return _csv_text(TRUTH_COLUMNS, [t.as_row() for t in truth])

@@ -13,7 +13,7 @@ from . import render as rd
 from .scenes import CameraPose, Scene
 from .textures import noise_tables
 
-__all__ = ["TrunkTruth", "RenderedPair", "render_pair", "scene_prims", "LABEL_MIN_BOX_PX",
+__all__ = ["RenderedTrunk", "TrunkTruth", "RenderedPair", "render_pair", "scene_prims", "LABEL_MIN_BOX_PX",
            "LABEL_MAX_DISTANCE_M", "LABEL_MIN_VISIBLE", "TRUTH_COLUMNS"]
 
 #: The "a person would box it" rule: contact visible, at least this share of the lower trunk
@@ -29,8 +29,12 @@ TRUTH_COLUMNS = ("id", "row", "axis_x_m", "axis_z_m", "radius_m", "x_m", "z_m", 
 
 
 @dataclass(frozen=True)
-class TrunkTruth:
+class RenderedTrunk:
     """The truth of one trunk of a rendered pair (the columns of truth.csv).
+
+    Named like :class:`RenderedPair` (and unlike the evaluation's :class:`~stereoloc.evaluation.
+    TruthTrunk`, a surveyed reference point: a different value); ``TrunkTruth`` is its name
+    before 0.2.0, kept as a deprecated alias.
 
     ``axis_x_m, axis_z_m``: the trunk's centre on the ground in G; ``radius_m``: the distance
     from that centre to the trunk's surface at the ground towards the camera's foot point (the
@@ -72,6 +76,10 @@ class TrunkTruth:
                 "labelled": int(self.labelled)}
 
 
+#: Deprecated alias (before 0.2.0) of :class:`RenderedTrunk`; removed in 0.3.0.
+TrunkTruth = RenderedTrunk
+
+
 @dataclass(frozen=True, eq=False)
 class RenderedPair:
     """A rendered stereo pair and its truth.
@@ -79,7 +87,7 @@ class RenderedPair:
     left, right : (H, W, 3) uint8 BGR, original (distorted) images
     depth_left : (H, W) float32, Z (metres) in the left camera frame of the surface seen by
         each left pixel's centre ray; inf where nothing (sky, far tree line)
-    truth : tuple of TrunkTruth, in scene order
+    truth : tuple of RenderedTrunk, in scene order
     rig : the true rig, with ``mount`` set from the pose
     pose : the CameraPose of the left camera in the alley
     """
@@ -96,7 +104,7 @@ class RenderedPair:
     seed: int = 0
     objects_left: np.ndarray | None = None
 
-    def labelled_truth(self) -> list[TrunkTruth]:
+    def labelled_truth(self) -> list[RenderedTrunk]:
         return [t for t in self.truth if t.labelled]
 
     def labelled_boxes(self) -> list[Detection]:
@@ -248,7 +256,7 @@ def _truth(rig, scene, pose, prims, trunk_prim, stats, T_alley_left):
         distance = float(np.hypot(con_xz[i, 0], con_xz[i, 1]))
         labelled = bool(contact_visible[i] and box is not None and vf >= LABEL_MIN_VISIBLE
                         and box.height_px >= LABEL_MIN_BOX_PX and distance <= LABEL_MAX_DISTANCE_M)
-        out.append(TrunkTruth(id=t.id, row=t.row, axis_x_m=float(ax_g[i, 0]), axis_z_m=float(ax_g[i, 2]),
+        out.append(RenderedTrunk(id=t.id, row=t.row, axis_x_m=float(ax_g[i, 0]), axis_z_m=float(ax_g[i, 2]),
                               radius_m=float(r[i]), x_m=float(con_xz[i, 0]), z_m=float(con_xz[i, 1]),
                               X_m=float(con_cam[i, 0]), Y_m=float(con_cam[i, 1]), Z_m=float(con_cam[i, 2]),
                               distance_m=distance, box=box, visible_fraction=float(vf), truncated=trunc,
