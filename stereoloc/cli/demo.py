@@ -101,6 +101,10 @@ def _compare_rigs(true, est) -> list[str]:
     return out
 
 
+#: The demo's steps (calibration views, calibrate, orchard pairs, locate, report, navline).
+N_STEPS = 6
+
+
 def run(args) -> int:
     import csv
     import shutil
@@ -125,7 +129,6 @@ def run(args) -> int:
     t0 = time.perf_counter()
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
-    n_steps = 6
     true_rig = example_rig()
     if args.size:
         true_rig = true_rig.scaled(parse_image_size(args.size, field="--size"))
@@ -134,7 +137,7 @@ def run(args) -> int:
     workers = max(1, int(args.workers))
 
     # 1. calibration views ------------------------------------------------------------------
-    _step(1, n_steps, f"rendering {args.views} calibration views of the {board.describe()} "
+    _step(1, N_STEPS, f"rendering {args.views} calibration views of the {board.describe()} "
                       f"with the true rig ({true_rig.image_size})")
     views_dir = out / "calib-views"
     if views_dir.exists():
@@ -151,7 +154,7 @@ def run(args) -> int:
         print(f"  wrote {len(views)} pairs to {views_dir}/ (true corners in corners.csv)", flush=True)
 
         # 2. calibrate ----------------------------------------------------------------------
-        _step(2, n_steps, "calibrating from the rendered views")
+        _step(2, N_STEPS, "calibrating from the rendered views")
         _cmd(["calibrate", "--left", views_dir, "--board-file", board_file, "-o", out / "calibrated-rig.yaml",
               "--report-dir", out / "calibration-report", "--no-progress"])
         est = load_rig(out / "calibrated-rig.yaml")
@@ -159,7 +162,7 @@ def run(args) -> int:
         print("\n".join(_compare_rigs(true_rig, est)), flush=True)
 
         # 3. orchard pairs -----------------------------------------------------------------
-        _step(3, n_steps, f"rendering {args.pairs} orchard pairs (trunks, canopies, weeds, stones, shadows)")
+        _step(3, N_STEPS, f"rendering {args.pairs} orchard pairs (trunks, canopies, weeds, stones, shadows)")
         pairs_dir, boxes_dir = out / "pairs", out / "boxes"
         truth_rows, poses = [], {}
         for name, pose_kw, fut in scene_futs:
@@ -183,8 +186,23 @@ def run(args) -> int:
     lines = [",".join(cols)] + [",".join(r[c] for c in cols) for r in truth_rows]
     write_text_atomic(out / "truth.csv", "\n".join(lines) + "\n")
 
+    _locate_pairs(out, pairs_dir, boxes_dir, poses)
+    _report(out)
+    _navlines(out, pairs_dir, poses)
+
+    took = time.perf_counter() - t0
+    print(f"\ndemo finished in {took:.0f} s; everything is in {out}/: calibrated-rig.yaml, "
+          "calibration-report/, pairs/, boxes/, truth.csv, trunks_boxes.csv, trunks_stereo.csv, "
+          "report_*.md|csv|tex|json, report-plots-*/, annotated/, navline/")
+    return 0
+
+
+def _locate_pairs(out, pairs_dir, boxes_dir, poses) -> None:
+    """Step 4: ``locate`` on every pair, from the exact boxes and with the stereo finder; merged tables."""
+    from ..io.atomic import write_text_atomic
+
     # 4. locate -------------------------------------------------------------------------------
-    _step(4, n_steps, "locating the trunks with the calibrated rig (mount: 1.0 m high, as measured)")
+    _step(4, N_STEPS, "locating the trunks with the calibrated rig (mount: 1.0 m high, as measured)")
     # the calibrated rig knows nothing of the mount; a user measures it (or uses --ground auto)
     for name, pose_kw in poses.items():
         mount = ["--mount-height-m", "1.0", "--mount-pitch-deg", pose_kw["pitch_deg"],
@@ -200,8 +218,13 @@ def run(args) -> int:
         merged = parts[0][:1] + [l for p in parts for l in p[1:]]
         write_text_atomic(out / f"trunks_{kind}.csv", "\n".join(merged) + "\n")
 
+
+def _report(out) -> None:
+    """Step 5: ``report`` of both tables against the simulator's truth, in every format."""
+    import json
+
     # 5. report -------------------------------------------------------------------------------
-    _step(5, n_steps, "positioning errors against the simulator's truth")
+    _step(5, N_STEPS, "positioning errors against the simulator's truth")
     for kind in ("boxes", "stereo"):
         for fmt, suffix in (("markdown", "md"), ("csv", "csv"), ("latex", "tex"), ("json", "json")):
             extra = ["--plots", out / f"report-plots-{kind}"] if fmt == "json" else []
@@ -210,14 +233,17 @@ def run(args) -> int:
                   *extra])
     print("\n  trunks located from the exact boxes:\n")
     print((out / "report_boxes.md").read_text())
-    import json
-
     s = json.loads((out / "report_stereo.json").read_text())["summary"]
     print(f"  stereo trunk finder (no boxes given): {s['matched']} matched, {s['missed']} missed, "
           f"{s['false']} false; mean distance error {s['mean_distance_error_pct']:.2f} %", flush=True)
 
+
+def _navlines(out, pairs_dir, poses) -> None:
+    """Step 6: ``navline`` (ground method) of every pair beside its true pose."""
+    import json
+
     # 6. navigation line ----------------------------------------------------------------------
-    _step(6, n_steps, "rows and navigation line (ground-frame method) vs the true pose")
+    _step(6, N_STEPS, "rows and navigation line (ground-frame method) vs the true pose")
     for name, pose_kw in poses.items():
         _cmd(["navline", "--trunks", out / "located" / f"{name}_boxes.csv", "--ransac",
               "-o", out / "navline" / f"{name}.json", "--image", pairs_dir / f"{name}_left.png",
@@ -230,9 +256,3 @@ def run(args) -> int:
         else:
             print(f"  {name}: heading {h:+.2f} deg (true {pose_kw['yaw_deg']:+.2f}), "
                   f"offset {o:+.3f} m (true {pose_kw['offset_m']:+.3f})", flush=True)
-
-    took = time.perf_counter() - t0
-    print(f"\ndemo finished in {took:.0f} s; everything is in {out}/: calibrated-rig.yaml, "
-          "calibration-report/, pairs/, boxes/, truth.csv, trunks_boxes.csv, trunks_stereo.csv, "
-          "report_*.md|csv|tex|json, report-plots-*/, annotated/, navline/")
-    return 0

@@ -408,6 +408,23 @@ class TraceStats:
     box: dict
 
 
+def _add_visibility(stats: TraceStats, tracked, t_band: np.ndarray, r0: int) -> None:
+    """Add one band's visibility of the tracked primitives to ``stats``: ``tracked`` holds
+    ``(j, rows, cols, t)`` of the samples where primitive ``j`` (below its tracked height) is hit
+    at ray parameter ``t``; a sample is visible where ``t`` is also the nearest hit ``t_band``
+    (band rows, so ``r0`` is the band's first sample row)."""
+    for j, rr, cc, tt in tracked:
+        stats.n_free[j] += len(rr)
+        vis = t_band[rr, cc] == tt
+        stats.n_visible[j] += int(vis.sum())
+        if vis.any():
+            u0, u1 = int(cc[vis].min()), int(cc[vis].max())
+            v0, v1 = int(rr[vis].min()) + r0, int(rr[vis].max()) + r0
+            b = stats.box[j]
+            stats.box[j] = (u0, v0, u1, v1) if b is None else (
+                min(b[0], u0), min(b[1], v0), max(b[2], u1), max(b[3], v1))
+
+
 def trace(cam, T_alley_cam: np.ndarray, prims: Prims, *, ss: int = 1, shader=None,
           ground: bool = True, track: dict | None = None):
     """Cast every sample ray of ``cam`` into the scene.
@@ -498,16 +515,7 @@ def trace(cam, T_alley_cam: np.ndarray, prims: Prims, *, ss: int = 1, shader=Non
         zc = np.where(np.isfinite(tb), tb * czn, np.inf)
         depth[r0:r1] = zc
         objmap[r0:r1] = ob
-        for j, rr, cc, tt in tracked:
-            stats.n_free[j] += len(rr)
-            vis = tb[rr, cc] == tt
-            stats.n_visible[j] += int(vis.sum())
-            if vis.any():
-                u0, u1 = int(cc[vis].min()), int(cc[vis].max())
-                v0, v1 = int(rr[vis].min()) + r0, int(rr[vis].max()) + r0
-                b = stats.box[j]
-                stats.box[j] = (u0, v0, u1, v1) if b is None else (
-                    min(b[0], u0), min(b[1], v0), max(b[2], u1), max(b[3], v1))
+        _add_visibility(stats, tracked, tb, r0)
         if shader is not None:
             radiance[r0:r1] = shader(o, dx, dy, dz, tb, ob)
     return radiance, depth, objmap, stats

@@ -198,23 +198,7 @@ def shade(ctx, prims, o, dx, dy, dz, tb, ob, cam, ss):
                 alb[sl] = tx.plain_albedo(Pm[:, 0], Pm[:, 2], tables, fp, np.array((0.9, 0.85, 0.8), F32))
             continue
         j = oh[sl] - 1
-        c = prims.c[j]
-        s = prims.s[j]
-        geom = prims.geom[j[0]]
-        if geom == GEOM_CYL:
-            nn = np.stack([(Pm[:, 0] - c[:, 0]) / s[:, 0], np.zeros(len(Pm)), (Pm[:, 2] - c[:, 2]) / s[:, 0]], 1)
-        elif geom == GEOM_ELL:
-            nn = (Pm - c) / (s * s)
-        elif geom == GEOM_TRUNK:
-            nn = np.zeros_like(Pm)
-            for jj in np.unique(j):
-                m = j == jj
-                nn[m] = trunk_normals(Pm[m], prims.c[jj], prims.s[jj], prims.ext[jj])
-        else:
-            nn = prims.R[j][:, :, 2].copy()
-            flip = np.einsum("ij,ij->i", nn, Dm) > 0
-            nn[flip] *= -1
-        nn /= np.linalg.norm(nn, axis=1, keepdims=True)
+        nn = _surface_normals(prims, j, Pm, Dm)
         rough = ctx.get("bark_roughness", 0.0)
         if mat == MAT_BARK and rough > 0:
             nn = _roughen(nn, Pm, tables, rough)
@@ -254,6 +238,30 @@ def shade(ctx, prims, o, dx, dy, dz, tb, ob, cam, ss):
     rad = rad * haze + (F32(1) - haze) * (sky_rgb.astype(F32) * F32(0.8))
     res[hit] = rad
     return res.reshape(shape + (3,))
+
+
+def _surface_normals(prims, j: np.ndarray, P: np.ndarray, D: np.ndarray) -> np.ndarray:
+    """Unit surface normals (N, 3), alley frame, at the hits ``P`` (N, 3) of rays with directions
+    ``D`` (N, 3) on primitives ``j`` (N,), all of one geometry (the hits are grouped by
+    material, and a material has one geometry); a flat primitive's normal faces the ray."""
+    c = prims.c[j]
+    s = prims.s[j]
+    geom = prims.geom[j[0]]
+    if geom == GEOM_CYL:
+        nn = np.stack([(P[:, 0] - c[:, 0]) / s[:, 0], np.zeros(len(P)), (P[:, 2] - c[:, 2]) / s[:, 0]], 1)
+    elif geom == GEOM_ELL:
+        nn = (P - c) / (s * s)
+    elif geom == GEOM_TRUNK:
+        nn = np.zeros_like(P)
+        for jj in np.unique(j):
+            m = j == jj
+            nn[m] = trunk_normals(P[m], prims.c[jj], prims.s[jj], prims.ext[jj])
+    else:
+        nn = prims.R[j][:, :, 2].copy()
+        flip = np.einsum("ij,ij->i", nn, D) > 0
+        nn[flip] *= -1
+    nn /= np.linalg.norm(nn, axis=1, keepdims=True)
+    return nn
 
 
 def _roughen(n, P, tables, amount):
