@@ -148,11 +148,12 @@ def test_report_files(planted_result, tmp_path):
 
     from stereoloc.io.calibreport import REPORT_FILES, save_calibrated_rig, write_calibration_report
     from stereoloc.io.rigfiles import load_rig
+    from stereoloc.plots.calibration import calibration_figures
 
     size = planted_result.image_size
     left = np.full((size.height, size.width), 120, np.uint8)
-    written = write_calibration_report(planted_result, tmp_path, unpaired=["lonely.png"],
-                                       example_pair=(left, left.copy()))
+    figures = calibration_figures(planted_result, (left, left.copy()))
+    written = write_calibration_report(planted_result, tmp_path, unpaired=["lonely.png"], figures=figures)
     assert sorted(p.name for p in written) == sorted(REPORT_FILES)
     rep = json.loads((tmp_path / "report.json").read_text())
     assert rep["views_used"] == 20 and len(rep["views_rejected"]) == 3

@@ -191,8 +191,12 @@ def run(args) -> int:
             example = (load_l(src_l[k]), load_r(src_r[k]))
         except StereolocError:
             example = None
-    written = write_calibration_report(cal, report_dir, unpaired=unpaired, inputs=inputs,
-                                       figures=not args.no_figures, example_pair=example)
+    figures = None
+    if not args.no_figures:
+        from ..plots.calibration import calibration_figures
+
+        figures = calibration_figures(cal, example)
+    written = write_calibration_report(cal, report_dir, unpaired=unpaired, inputs=inputs, figures=figures)
     n_png = sum(1 for w in written if w.suffix == ".png")
     print(f"wrote {report_dir}/ (report.md, report.json" + (f", {n_png} figures)" if n_png else ")"))
     return 0

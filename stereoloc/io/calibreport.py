@@ -6,19 +6,21 @@
 plus per-view figures, parameter standard deviations, coverage, the distortion-model
 comparison and the verdict with its reasons. Every file is written atomically; JSON never
 holds NaN (null instead).
+
+Figures are drawn by :func:`stereoloc.plots.calibration.calibration_figures` and handed in;
+this module writes them (io never imports plots).
 """
 from __future__ import annotations
 
 import math
 import os
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
-
-from .atomic import write_text_atomic
+from .atomic import atomic_path, write_text_atomic
 from .jsonio import write_json
 
-__all__ = ["report_dict", "write_calibration_report", "save_calibrated_rig", "REPORT_FILES"]
+__all__ = ["report_dict", "write_calibration_report", "write_figure", "save_calibrated_rig", "REPORT_FILES"]
 
 REPORT_FILES = ("report.md", "report.json", "view_errors.png", "coverage.png", "view_spread.png",
                 "rectified_example.png")
@@ -175,30 +177,32 @@ def _markdown(cal, d: dict[str, Any], figures: Sequence[str]) -> str:
     return "\n".join(lines)
 
 
-def write_calibration_report(cal, report_dir: str | os.PathLike, *, unpaired: Sequence[str] = (),
-                             inputs: dict[str, Any] | None = None, figures: bool = True,
-                             example_pair=None) -> list[Path]:
-    """Write report.json, report.md and (``figures``) the PNG plots into ``report_dir``.
+def write_figure(path: str | os.PathLike, figure) -> Path:
+    """Write one figure atomically as PNG: a matplotlib Figure, or an image array (BGR uint8)."""
+    path = Path(path)
+    if hasattr(figure, "savefig"):
+        with atomic_path(path) as tmp:
+            figure.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
+        return path
+    from .images import write_image
 
-    ``example_pair`` ``(left, right)`` images (original): written rectified with horizontal
-    lines as ``rectified_example.png``. Returns the paths written.
+    return write_image(path, figure)
+
+
+def write_calibration_report(cal, report_dir: str | os.PathLike, *, unpaired: Sequence[str] = (),
+                             inputs: dict[str, Any] | None = None,
+                             figures: Mapping[str, Any] | None = None) -> list[Path]:
+    """Write report.json, report.md and the given figures into ``report_dir``.
+
+    ``figures`` maps file names to figures (see :func:`write_figure`), as
+    :func:`stereoloc.plots.calibration.calibration_figures` draws them; ``None`` or empty
+    (or ``False``) writes none. Returns the paths written.
     """
     out = Path(report_dir)
     out.mkdir(parents=True, exist_ok=True)
     d = report_dict(cal, unpaired=unpaired, inputs=inputs)
-    written = []
-    figs = []
-    if figures:
-        from ..plots.calibration import plot_coverage, plot_view_errors, plot_view_spread
-
-        figs = [plot_view_errors(cal, out / "view_errors.png"), plot_coverage(cal, out / "coverage.png"),
-                plot_view_spread(cal, out / "view_spread.png")]
-        if example_pair is not None:
-            from ..plots.calibration import plot_rectified_pair
-
-            figs.append(plot_rectified_pair(cal.rig, example_pair[0], example_pair[1],
-                                            out / "rectified_example.png"))
-    written.append(write_json(out / "report.json", d))
+    figs = [write_figure(out / name, f) for name, f in dict(figures or {}).items()]
+    written = [write_json(out / "report.json", d)]
     written.append(write_text_atomic(out / "report.md", _markdown(cal, d, [str(f) for f in figs])))
     return written + figs
 

@@ -1,37 +1,45 @@
-"""Calibration figures: per-pair errors, corner coverage, view spread.
+"""Calibration figures: per-pair errors, corner coverage, view spread, a rectified pair.
 
-Each function takes a :class:`~stereoloc.calibration.StereoCalibration` and writes one PNG
-atomically; matplotlib is imported lazily with the Agg backend.
+Each function takes a :class:`~stereoloc.calibration.StereoCalibration` and returns a
+``matplotlib.figure.Figure`` (built without pyplot, so nothing needs closing) or, for the
+rectified pair, an image array. Nothing is written here: :mod:`stereoloc.io.calibreport`
+writes what :func:`calibration_figures` draws.
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
-from ..io.atomic import atomic_path
-from . import pyplot
-
-__all__ = ["plot_view_errors", "plot_coverage", "plot_view_spread", "plot_rectified_pair"]
+__all__ = ["calibration_figures", "figure_view_errors", "figure_coverage", "figure_view_spread",
+           "rectified_pair_image"]
 
 
-def _save(fig, path) -> Path:
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
-    pyplot().close(fig)
-    return path
+def _figure(figsize):
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=figsize)
 
 
-def plot_view_errors(cal, path: str | os.PathLike) -> Path:
+def calibration_figures(cal, example_pair=None) -> dict:
+    """The report's figures by file name: ``view_errors.png``, ``coverage.png``,
+    ``view_spread.png`` (Figures) and, given ``example_pair`` ``(left, right)`` original images,
+    ``rectified_example.png`` (a BGR uint8 image)."""
+    out = {"view_errors.png": figure_view_errors(cal), "coverage.png": figure_coverage(cal),
+           "view_spread.png": figure_view_spread(cal)}
+    if example_pair is not None:
+        out["rectified_example.png"] = rectified_pair_image(cal.rig, *example_pair)
+    return out
+
+
+def figure_view_errors(cal):
     """Bar chart of every pair's left / right RMS reprojection error (px), used and rejected."""
-    plt = pyplot()
     used = list(cal.views)
     rej = [(r, e) for r, e in zip(cal.rejected, cal.rejected_error_px) if np.isfinite(e)]
     labels = [Path(v.left).stem for v in used] + [Path(r.left).stem for r, _ in rej]
     n = len(labels)
-    fig, ax = plt.subplots(figsize=(max(6.0, 0.32 * n + 2), 3.6))
+    fig = _figure((max(6.0, 0.32 * n + 2), 3.6))
+    ax = fig.subplots()
     x = np.arange(len(used))
     ax.bar(x - 0.2, [v.rms_left_px for v in used], 0.4, label="left", color="#4C72B0")
     ax.bar(x + 0.2, [v.rms_right_px for v in used], 0.4, label="right", color="#DD8452")
@@ -56,14 +64,14 @@ def plot_view_errors(cal, path: str | os.PathLike) -> Path:
     ax.set_ylabel("RMS reprojection error [px]")
     ax.set_title("Per-pair reprojection error")
     ax.legend(fontsize=7, loc="upper left")
-    return _save(fig, path)
+    return fig
 
 
-def plot_coverage(cal, path: str | os.PathLike) -> Path:
+def figure_coverage(cal):
     """Heatmaps of corner counts per image cell for both cameras, with every corner drawn."""
-    plt = pyplot()
     W, H = cal.image_size.width, cal.image_size.height
-    fig, axes = plt.subplots(1, 2, figsize=(11, 11 * H / W / 2 + 1.0))
+    fig = _figure((11, 11 * H / W / 2 + 1.0))
+    axes = fig.subplots(1, 2)
     fig.subplots_adjust(wspace=0.35)
     for ax, cov in zip(axes, (cal.coverage_left, cal.coverage_right)):
         im = ax.imshow(cov.heatmap, extent=(-0.5, W - 0.5, H - 0.5, -0.5), cmap="viridis",
@@ -76,16 +84,16 @@ def plot_coverage(cal, path: str | os.PathLike) -> Path:
         ax.set_xlabel("u [px]")
         ax.set_ylabel("v [px]")
         fig.colorbar(im, ax=ax, fraction=0.03, label="corners per cell")
-    return _save(fig, path)
+    return fig
 
 
-def plot_view_spread(cal, path: str | os.PathLike) -> Path:
+def figure_view_spread(cal):
     """ROS-style spread of the left views in X, Y, size and skew (each in [0, 1])."""
     from ..calibration import SPREAD_TARGETS
 
-    plt = pyplot()
     cov = cal.coverage_left
-    fig, ax = plt.subplots(figsize=(6, 3))
+    fig = _figure((6, 3))
+    ax = fig.subplots()
     keys = ("x", "y", "size", "skew")
     for k, key in enumerate(keys):
         vals = np.asarray(getattr(cov, key))
@@ -97,18 +105,17 @@ def plot_view_spread(cal, path: str | os.PathLike) -> Path:
     ax.set_xlim(-0.02, 1.02)
     ax.set_xlabel("per-view value (ROS camera_calibration definitions)")
     ax.set_title("Spread of the left views")
-    return _save(fig, path)
+    return fig
 
 
-def plot_rectified_pair(rig, left, right, path: str | os.PathLike, *, n_lines: int = 16) -> Path:
-    """One pair rectified with ``rig``, side by side, with horizontal lines across both.
+def rectified_pair_image(rig, left, right, *, n_lines: int = 16) -> np.ndarray:
+    """One pair rectified with ``rig``, side by side, with horizontal lines across both (BGR uint8).
 
     A good calibration puts the same scene point on the same row in both halves; that is
     what the lines let one check by eye.
     """
     import cv2
 
-    from ..io.images import write_image
     from ..rectification import rectify
 
     rl, rr = rectify(rig).rectify_images(left, right)
@@ -120,4 +127,4 @@ def plot_rectified_pair(rig, left, right, path: str | os.PathLike, *, n_lines: i
     for k, y in enumerate(np.linspace(h / (n_lines + 1), h - h / (n_lines + 1), n_lines)):
         cv2.line(img, (0, int(round(y))), (img.shape[1] - 1, int(round(y))), colours[k % 3], 1, cv2.LINE_AA)
     cv2.line(img, (rl.shape[1], 0), (rl.shape[1], h - 1), (255, 255, 255), 2)
-    return write_image(path, img)
+    return img
