@@ -17,12 +17,28 @@ one image, so :func:`pair_corners` turns the right image's numbering by the symm
 agrees with the left image's (the in-image rotation between the two corner sets, which for a
 stereo rig is small, is compared for each candidate numbering and the smallest wins).
 
+Corner refinement. A detector's own sub-pixel output is not trusted blindly: every chessboard
+detection also carries the corners refined by two other methods (:data:`REFINEMENTS`):
+
+- ``"detector"``: what the detector returned (``findChessboardCornersSB`` with
+  ``CALIB_CB_ACCURACY``, or classic detection + ``cornerSubPix``);
+- ``"subpix"``: ``cv2.cornerSubPix`` started there, half-window a third of the local corner spacing;
+- ``"saddle"``: the saddle point of a quadratic fitted (Gaussian-weighted least squares) to the
+  Gaussian-smoothed image around each corner, iterated to convergence (:func:`saddle_refine`).
+
+They are kept side by side in :attr:`Corners.candidates`; which one a data set uses is decided by
+the calibration on the user's own views (held-out reprojection error, see
+:func:`stereoloc.calibration.select_refinement`). Measured on randomised renders
+(docs/calibration.md): the saddle fit is the most accurate and the sector-based detector's output
+carries a view-dependent bias of a few hundredths of a pixel.
+
 Pixel coordinates are pixel-centre coordinates of the original (distorted) image.
 """
 from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Callable, Iterable, Sequence
 
 import numpy as np
@@ -41,7 +57,13 @@ __all__ = [
     "CHESSBOARD_SB_FLAGS",
     "CHESSBOARD_CLASSIC_FLAGS",
     "MIN_CHARUCO_CORNERS",
+    "REFINEMENTS",
+    "refine_corners",
+    "saddle_refine",
 ]
+
+#: Corner refinements every chessboard detection carries (see the module docstring).
+REFINEMENTS = ("detector", "subpix", "saddle")
 
 #: Sector-based detector attempts (cv2 flag names), tried in order until one finds the board.
 #: Measured on OpenCV's 26 sample images and 40 rendered 1280x720 views: ACCURACY alone found
@@ -82,6 +104,11 @@ class Corners:
         ``"sb"``, ``"classic"``, ``"charuco"``, or ``""`` when nothing was found.
     reason : str
         Why nothing was found (empty when found).
+    candidates : dict of str -> (N, 2) float, optional
+        The same corners refined by each method of :data:`REFINEMENTS` (chessboards), in the
+        order of ``ids``; ``uv_px`` is ``candidates[refinement]``.
+    refinement : str
+        Which candidate ``uv_px`` is (``"detector"`` unless chosen otherwise).
     """
 
     uv_px: np.ndarray
@@ -89,6 +116,8 @@ class Corners:
     image_size: ImageSize
     method: str = ""
     reason: str = ""
+    candidates: dict | None = None
+    refinement: str = "detector"
 
     def __post_init__(self):
         uv = np.asarray(self.uv_px, dtype=np.float64).reshape(-1, 2)
@@ -101,6 +130,16 @@ class Corners:
         ids.setflags(write=False)
         object.__setattr__(self, "uv_px", uv)
         object.__setattr__(self, "ids", ids)
+        if self.candidates is not None:
+            cands = {}
+            for k, c in self.candidates.items():
+                c = np.asarray(c, dtype=np.float64).reshape(-1, 2)
+                if c.shape != uv.shape or not np.all(np.isfinite(c)):
+                    raise ValidationError(f"candidate {k!r} must be finite and shaped like uv_px",
+                                          field="candidates")
+                c.setflags(write=False)
+                cands[k] = c
+            object.__setattr__(self, "candidates", cands)
 
     @property
     def found(self) -> bool:
@@ -117,7 +156,19 @@ class Corners:
         """The corners with the given ids, in that order (every id must be present)."""
         pos = {int(i): k for k, i in enumerate(self.ids)}
         idx = np.array([pos[int(i)] for i in ids], dtype=np.int64)
-        return Corners(self.uv_px[idx], self.ids[idx], self.image_size, self.method, self.reason)
+        return self._take(idx)
+
+    def _take(self, idx: np.ndarray) -> "Corners":
+        cands = None if self.candidates is None else {k: c[idx] for k, c in self.candidates.items()}
+        return Corners(self.uv_px[idx], self.ids[idx], self.image_size, self.method, self.reason, cands,
+                       self.refinement)
+
+    def refined(self, refinement: str) -> "Corners":
+        """These corners with ``uv_px`` taken from ``candidates[refinement]`` (self when absent)."""
+        if self.candidates is None or refinement not in self.candidates or refinement == self.refinement:
+            return self
+        return Corners(self.candidates[refinement], self.ids, self.image_size, self.method, self.reason,
+                       self.candidates, refinement)
 
 
 @dataclass(frozen=True, eq=False)
@@ -134,6 +185,11 @@ class CornerPair:
     left: Corners
     right: Corners
     ids: np.ndarray
+
+    def refined(self, refinement: str) -> "CornerPair":
+        """This view with both images' corners from ``refinement`` (see :meth:`Corners.refined`)."""
+        return CornerPair(self.left_name, self.right_name, self.left.refined(refinement),
+                          self.right.refined(refinement), self.ids)
 
     @property
     def uv_left_px(self) -> np.ndarray:
@@ -232,6 +288,103 @@ def _detect_chessboard(gray: np.ndarray, board: Board) -> tuple[np.ndarray | Non
     return c.reshape(-1, 2).astype(np.float64), "classic"
 
 
+def _local_spacing(uv: np.ndarray, pattern_size: tuple[int, int]) -> np.ndarray:
+    """(N,) distance from each grid corner to its nearest grid neighbour, px."""
+    cols, rows = pattern_size
+    g = uv.reshape(rows, cols, 2)
+    out = np.full((rows, cols), np.inf)
+    dx = np.linalg.norm(np.diff(g, axis=1), axis=2)
+    dy = np.linalg.norm(np.diff(g, axis=0), axis=2)
+    out[:, :-1] = np.minimum(out[:, :-1], dx)
+    out[:, 1:] = np.minimum(out[:, 1:], dx)
+    out[:-1, :] = np.minimum(out[:-1, :], dy)
+    out[1:, :] = np.minimum(out[1:, :], dy)
+    return out.ravel()
+
+
+#: Saddle fit: patch half-size as a fraction of the local corner spacing (2..8 px), smoothing
+#: sigma as a fraction of the spacing (at least SADDLE_MIN_SIGMA_PX), iterations.
+SADDLE_RADIUS_FRACTION = 0.3
+SADDLE_SIGMA_FRACTION = 0.15
+SADDLE_MIN_SIGMA_PX = 0.7
+SADDLE_ITERATIONS = 5
+
+
+@lru_cache(maxsize=16)
+def _saddle_solver(r: int) -> np.ndarray:
+    """(6, (2r+1)^2) weighted least-squares solver of the quadratic on a (2r+1)^2 patch."""
+    yy, xx = np.mgrid[-r:r + 1, -r:r + 1].astype(np.float64)
+    x, y = xx.ravel(), yy.ravel()
+    w = np.exp(-(x ** 2 + y ** 2) / (2 * (0.7 * r) ** 2))
+    A = np.stack([x * x, x * y, y * y, x, y, np.ones_like(x)], 1)
+    return np.linalg.pinv(A * w[:, None]) * w[None, :]
+
+
+def saddle_refine(gray: np.ndarray, uv_px: np.ndarray, spacing_px: np.ndarray) -> np.ndarray:
+    """Refine chessboard corners to the saddle point of the smoothed image.
+
+    Around each corner the image is resampled (centred on the current estimate), smoothed with a
+    Gaussian, and ``a x^2 + b xy + c y^2 + d x + e y + f`` fitted over a patch; the fit's
+    stationary point is the new estimate (iterated). A corner whose fit is not a saddle, or whose
+    step leaves the patch, keeps its last estimate.
+
+    Parameters
+    ----------
+    gray : (H, W) uint8
+    uv_px : (N, 2) float, starting corners (pixel-centre coordinates)
+    spacing_px : (N,) float, distance to the nearest neighbouring corner
+
+    Returns
+    -------
+    (N, 2) float
+    """
+    import cv2
+
+    g = np.asarray(gray, dtype=np.float32)
+    out = np.asarray(uv_px, dtype=np.float64).copy()
+    for k in range(len(out)):
+        s = float(spacing_px[k]) if np.isfinite(spacing_px[k]) else 10.0
+        r = int(np.clip(round(SADDLE_RADIUS_FRACTION * s), 2, 8))
+        sig = max(SADDLE_MIN_SIGMA_PX, SADDLE_SIGMA_FRACTION * s)
+        pad = r + int(np.ceil(3 * sig)) + 1
+        solver = _saddle_solver(r)
+        p = out[k].copy()
+        for _ in range(SADDLE_ITERATIONS):
+            patch = cv2.getRectSubPix(g, (2 * pad + 1, 2 * pad + 1), (float(p[0]), float(p[1])))
+            sm = cv2.GaussianBlur(patch, (0, 0), sig)
+            a, b, c, d, e, _f = solver @ sm[pad - r:pad + r + 1, pad - r:pad + r + 1].ravel().astype(np.float64)
+            det = 4 * a * c - b * b
+            if det >= 0:                                  # not a saddle: leave it
+                break
+            step = np.array([(-2 * c * d + b * e) / det, (b * d - 2 * a * e) / det])
+            if not np.all(np.isfinite(step)) or np.hypot(*step) > 0.5 * r:
+                break
+            p = p + step
+            if np.hypot(*step) < 1e-3:
+                break
+        out[k] = p
+    return out
+
+
+def refine_corners(gray: np.ndarray, uv_px: np.ndarray, pattern_size: tuple[int, int], method: str) -> np.ndarray:
+    """Chessboard corners (N, 2), grid order of ``pattern_size``, refined by ``method`` of
+    :data:`REFINEMENTS` (``"detector"`` returns them unchanged)."""
+    import cv2
+
+    uv = np.asarray(uv_px, dtype=np.float64).reshape(-1, 2)
+    if method == "detector":
+        return uv.copy()
+    sp = _local_spacing(uv, pattern_size)
+    if method == "subpix":
+        w = int(np.clip(np.median(sp) / 3.0, 2, 11))
+        c = cv2.cornerSubPix(gray, np.ascontiguousarray(uv.reshape(-1, 1, 2), dtype=np.float32), (w, w), (-1, -1),
+                             (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-3))
+        return c.reshape(-1, 2).astype(np.float64)
+    if method == "saddle":
+        return saddle_refine(gray, uv, sp)
+    raise ValidationError(f"must be one of {', '.join(REFINEMENTS)}, got {method!r}", field="refinement")
+
+
 def _right_handed(grid: np.ndarray) -> np.ndarray:
     """Flip a (rows, cols, 2) corner grid's rows when its numbering is mirrored in the image."""
     ax = (grid[:, -1] - grid[:, 0]).mean(axis=0)      # along the board's x (columns)
@@ -315,7 +468,9 @@ def detect_corners(image: np.ndarray, board: Board, *, min_corners: int = MIN_CH
         grid = _right_handed(uv.reshape(rows, cols, 2))
         if _colour_decides(board):
             grid = _dark_first(grid, gray)
-        return Corners(grid.reshape(-1, 2), np.arange(board.n_corners), size, method)
+        uv = grid.reshape(-1, 2)
+        cands = {m: refine_corners(gray, uv, board.pattern_size, m) for m in REFINEMENTS}
+        return Corners(uv, np.arange(board.n_corners), size, method, candidates=cands)
 
     det = _aruco_objects(board)
     cc, cids, mcorners, mids = det.detectBoard(gray)
@@ -446,7 +601,10 @@ def pair_corners(left: Corners, right: Corners, board: Board, *, left_name: str 
             if ang < best[0]:
                 best = (ang, p)
         if best[1] is not None:
-            right = Corners(right.uv_px[best[1]], right.ids, right.image_size, right.method)
+            perm = best[1]
+            cands = None if right.candidates is None else {k: c[perm] for k, c in right.candidates.items()}
+            right = Corners(right.uv_px[perm], right.ids, right.image_size, right.method, right.reason, cands,
+                            right.refinement)
     ids = np.intersect1d(left.ids, right.ids)
     return CornerPair(left_name, right_name, left, right, ids)
 

@@ -172,7 +172,22 @@ def _edge_advice(cov: Coverage, axis: str) -> str:
     return f"add views near the {names[0] if lo >= hi else names[1]} edge"
 
 
-def _verdict(*, rms, epi, sq_rel, pairs, n_rejected, n_total, covs, std, K1):
+def depth_advice(covs, n_views: int, depth_pct: float, target_pct: float) -> str:
+    """What to add so that 3 sigma of the calibration's depth error fits the target."""
+    need = int(np.ceil(n_views * (3 * depth_pct / target_pct) ** 2))
+    tips = [f"more views (the error falls as 1/sqrt(views): about {need} views of this kind)"]
+    left = covs[0]
+    sp = left.spread()
+    if sp["size"] < SPREAD_TARGETS["size"]:
+        tips.append("views with the board closer to the cameras (it should fill most of the image)")
+    if sp["skew"] < SPREAD_TARGETS["skew"]:
+        tips.append("views with the board tilted by 30-45 degrees")
+    if min(left.span_u, left.span_v) < 0.9 or left.cells_covered < 0.6:
+        tips.append("views with the board in the corners of the image")
+    return ", ".join(tips)
+
+
+def _verdict(*, rms, epi, sq_rel, pairs, n_rejected, n_total, covs, std, K1, depth=None):
     level = 0
     reasons = []
 
@@ -221,6 +236,13 @@ def _verdict(*, rms, epi, sq_rel, pairs, n_rejected, n_total, covs, std, K1):
         flag(1 if fx_rel <= FOCAL_STD_LIMITS[1] else 2,
              f"the focal length is uncertain ({100 * fx_rel:.2f} % std): add tilted views and views "
              "filling the image")
+    if depth is not None:
+        d_pct, target, at_m = depth
+        if np.isfinite(d_pct) and 3 * d_pct > target:
+            flag(1 if d_pct <= target else 2,
+                 f"the calibration alone leaves a depth error of {d_pct:.2f} % (1 sigma; {3 * d_pct:.2f} % at "
+                 f"3 sigma) at {at_m:g} m, more than the {target:g} % needed: add "
+                 + depth_advice(covs, pairs, d_pct, target))
     verdict = ("good", "acceptable", "poor")[level]
     if not reasons:
         reasons.append("all checks passed")

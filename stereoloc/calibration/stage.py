@@ -6,7 +6,7 @@ The solve and outlier rules are in :mod:`.solve`, the checks and the verdict in 
 from __future__ import annotations
 
 import datetime as _dt
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
@@ -16,10 +16,17 @@ from ..corners import MIN_CHARUCO_CORNERS, CornerPair
 from ..errors import CalibrationError, ValidationError
 from ..rig import CalibrationQuality, CameraModel, ImageSize, RejectedView, StereoRig
 from .quality import Coverage, ViewError, _coverage, _param_std, _verdict, stereo_checks
+from .refinement import REFINEMENT_CHOICES, apply_refinement, select_refinement
+from .uncertainty import DEPTH_CHECK_M, combine_std, depth_std_pct, jackknife_std
 from .solve import (DISTORTION_CHOICES, MIN_PAIRS, MIN_VIEWS_MODEL_SELECTION, RECOMMENDED_PAIRS, _N_DIST,
                     _ROS_MODEL, _cv2, _reject_loop, select_distortion_model)
 
-__all__ = ["StereoCalibration", "calibrate_stereo"]
+__all__ = ["StereoCalibration", "calibrate_stereo", "DEPTH_TARGET_PCT"]
+
+#: Default depth accuracy a user needs at DEPTH_CHECK_M (%), from the calibration alone: the
+#: seed's whole distance-error budget is about 1.4 %, and the calibration should use at most
+#: about a third of it.
+DEPTH_TARGET_PCT = 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -30,6 +37,11 @@ class StereoCalibration:
     left out (no board, too few common corners, outliers) with reasons, ``rejected_error_px``
     the outliers' errors (NaN for views never solved). ``model_selection`` maps each tried
     distortion model to its held-out RMS (px); empty when the model was given.
+    ``refinement`` is the corner refinement used and ``refinement_scores`` each compared
+    method's held-out RMS (px). ``param_std`` are the honest standard deviations (the larger of
+    ``param_std_solver``, OpenCV's covariance, and ``param_std_jackknife``, a re-calibration
+    over groups of views); ``depth_std_pct`` the relative depth error (1 sigma, %) they cause at
+    ``depth_check_m``.
     """
 
     rig: StereoRig
@@ -55,6 +67,13 @@ class StereoCalibration:
     outlier_threshold_px: float = float("nan")
     rounds: int = 1
     corners_dropped: int = 0
+    refinement: str = "detector"
+    refinement_scores: dict[str, float] = field(default_factory=dict)
+    param_std_solver: dict[str, float] = field(default_factory=dict)
+    param_std_jackknife: dict[str, float] = field(default_factory=dict)
+    depth_std_pct: float = float("nan")
+    depth_check_m: float = DEPTH_CHECK_M
+    depth_target_pct: float = float("nan")
 
     @property
     def quality(self) -> CalibrationQuality:
@@ -122,7 +141,8 @@ def _solve_model(usable, board, size, distortion, *, reject, min_pairs, seed, wa
 
 def calibrate_stereo(pairs: Sequence[CornerPair], board: Board, *, image_size: ImageSize | None = None,
                      distortion: str = "auto", reject_outliers: bool = True,
-                     min_pairs: int = MIN_PAIRS, seed: int = 0) -> StereoCalibration:
+                     min_pairs: int = MIN_PAIRS, seed: int = 0, refinement: str = "auto",
+                     depth_target_pct: float = DEPTH_TARGET_PCT, jackknife: bool = True) -> StereoCalibration:
     """Calibrate a stereo rig from board corners.
 
     Parameters
@@ -139,6 +159,15 @@ def calibrate_stereo(pairs: Sequence[CornerPair], board: Board, *, image_size: I
         Iterative median + 3 MAD rejection of views.
     min_pairs : int
         Fewest usable pairs (>= 4); fewer raise :class:`~stereoloc.errors.CalibrationError`.
+    refinement : {"auto", "detector", "subpix", "saddle"}
+        Corner refinement; ``auto`` picks the one with the lowest held-out reprojection error
+        on these views (:func:`~stereoloc.calibration.refinement.select_refinement`).
+    depth_target_pct : float
+        The depth accuracy needed at :data:`~stereoloc.calibration.uncertainty.DEPTH_CHECK_M`
+        (%): the verdict says when the calibration's own uncertainty (3 sigma) exceeds it.
+    jackknife : bool
+        Re-calibrate over groups of views to check the solver's standard deviations (on by
+        default; off only to save time where the figures are not used).
 
     Returns
     -------
@@ -150,6 +179,11 @@ def calibrate_stereo(pairs: Sequence[CornerPair], board: Board, *, image_size: I
                               field="distortion")
     if min_pairs < MIN_PAIRS:
         raise ValidationError(f"must be >= {MIN_PAIRS}, got {min_pairs}", field="min_pairs")
+    if refinement not in REFINEMENT_CHOICES:
+        raise ValidationError(f"must be one of {', '.join(REFINEMENT_CHOICES)}, got {refinement!r}",
+                              field="refinement")
+    if not (np.isfinite(depth_target_pct) and depth_target_pct > 0):
+        raise ValidationError(f"must be a positive number, got {depth_target_pct!r}", field="depth_target_pct")
     size = _check_sizes(pairs, image_size)
     usable, rejected = _usable(pairs, board)
     rejected_err = [float("nan")] * len(rejected)
@@ -160,6 +194,10 @@ def calibrate_stereo(pairs: Sequence[CornerPair], board: Board, *, image_size: I
     if len(usable) < RECOMMENDED_PAIRS:
         warnings.append(f"only {len(usable)} usable pairs; {RECOMMENDED_PAIRS} or more give a more "
                         "reliable calibration")
+    ref_scores: dict[str, float] = {}
+    if refinement == "auto":
+        refinement, ref_scores = select_refinement(usable, board, size, seed=seed)
+    usable = apply_refinement(usable, refinement)
     model, model_scores, (sol, active, out, thr, rounds, dropped) = _solve_model(
         usable, board, size, distortion, reject=reject_outliers, min_pairs=min_pairs, seed=seed,
         warnings=warnings)
@@ -173,11 +211,15 @@ def calibrate_stereo(pairs: Sequence[CornerPair], board: Board, *, image_size: I
     rms_r = float(np.sqrt(np.sum(n * sol.per_view[:, 1] ** 2) / n.sum()))
     cov_l = _coverage("left", [v.left for v in active], size, board, sol.K1, sol.D1)
     cov_r = _coverage("right", [v.right for v in active], size, board, sol.K2, sol.D2)
-    std = _param_std(sol, model)
+    std_solver = _param_std(sol, model)
+    std_jk = jackknife_std(active, board, size, model, sol, seed=seed) if jackknife else {}
+    std = combine_std(std_solver, std_jk)
+    depth_pct = depth_std_pct(std, std_jk, float(sol.K1[0, 0]), float(np.linalg.norm(sol.T)))
     verdict, reasons = _verdict(rms=sol.rms, epi=chk.epipolar_rms_px,
                                 sq_rel=chk.square_size_measured_m / board.square_size_m - 1.0,
                                 pairs=len(active), n_rejected=len(rejected), n_total=len(pairs),
-                                covs=(cov_l, cov_r), std=std, K1=sol.K1)
+                                covs=(cov_l, cov_r), std=std, K1=sol.K1,
+                                depth=(depth_pct, depth_target_pct, DEPTH_CHECK_M))
     rig = _rig(sol, model, size, board, chk, active, rejected, std, verdict, reasons, rms_l, rms_r)
     return StereoCalibration(
         rig=rig, board=board, image_size=size, distortion=model, model_selection=model_scores,
@@ -185,7 +227,9 @@ def calibrate_stereo(pairs: Sequence[CornerPair], board: Board, *, image_size: I
         rms_left_px=rms_l, rms_right_px=rms_r, rms_stereo_px=float(sol.rms), epipolar_rms_px=chk.epipolar_rms_px,
         square_size_measured_m=chk.square_size_measured_m, square_size_std_m=chk.square_size_std_m, param_std=std,
         coverage_left=cov_l, coverage_right=cov_r, verdict=verdict, reasons=reasons,
-        warnings=tuple(warnings), outlier_threshold_px=float(thr), rounds=rounds, corners_dropped=dropped)
+        warnings=tuple(warnings), outlier_threshold_px=float(thr), rounds=rounds, corners_dropped=dropped,
+        refinement=refinement, refinement_scores=ref_scores, param_std_solver=std_solver,
+        param_std_jackknife=std_jk, depth_std_pct=depth_pct, depth_target_pct=float(depth_target_pct))
 
 
 def _rig(sol, model, size, board, chk, active, rejected, std, verdict, reasons, rms_l, rms_r) -> StereoRig:

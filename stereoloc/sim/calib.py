@@ -6,10 +6,16 @@ has a closed form), so corners land where the camera model projects them, with t
 anti-aliasing a real sensor does. ChArUco boards use OpenCV's own ``generateImage`` as the
 printed pattern, sampled with trilinear mip-mapping. A printed white margin surrounds the
 pattern; behind the board are a textured floor and wall.
+
+A :class:`CalibLook` sets what differs between cameras, prints and renderers: the print's
+contrast, a gloss highlight on the board, defocus and motion blur, noise, JPEG, vignetting, the
+gain mismatch between the two cameras and the tone curve; :func:`random_look` draws one, and
+:func:`random_lens_rig` gives a rig a random (also stronger) lens distortion. Corner-refinement
+accuracy is measured over such looks, not on one.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
@@ -22,7 +28,8 @@ from . import render as rd
 from .scenes import CameraPose
 from .textures import noise_tables
 
-__all__ = ["CalibView", "calibration_views", "board_margin_m", "CAMERA_HEIGHT_M"]
+__all__ = ["CalibView", "CalibLook", "calibration_views", "random_look", "random_lens_rig", "board_margin_m",
+           "CAMERA_HEIGHT_M"]
 
 #: height of the rig above the floor in calibration scenes (the floor is part of the background)
 CAMERA_HEIGHT_M = 1.3
@@ -56,6 +63,93 @@ class CalibView:
     light_scale: float = 1.0
 
 
+@dataclass(frozen=True)
+class CalibLook:
+    """How a set of calibration views looks (the default is the simulator's original look).
+
+    white, black : reflectance of the print's white and black (contrast)
+    gloss : peak of a specular highlight on the board, in units of the white's radiance (0: none);
+        each view gets one at a random place, 10-35 % of the image's width across
+    defocus_px : Gaussian lens blur sigma, px; each view draws from [0.4, 1] of it
+    motion_px : length of a straight motion streak, px; each view draws from [0, 1] of it and a
+        direction (both cameras alike: they are triggered together)
+    noise_scale : multiplies the shot and read noise
+    jpeg_quality : None for none, else the JPEG quality of the delivered images
+    vignetting : fall-off at the image corner, left and right camera
+    gain_right : right camera gain relative to the left (gain mismatch)
+    gamma : the tone curve's gamma (both cameras)
+    distance_m : (near, far) board distance range, or None for "fills 30-75 % of the width"
+    """
+
+    white: float = 0.82
+    black: float = 0.045
+    gloss: float = 0.0
+    defocus_px: float = 0.0
+    motion_px: float = 0.0
+    noise_scale: float = 1.0
+    jpeg_quality: int | None = None
+    vignetting: tuple[float, float] = (0.25, 0.32)
+    gain_right: float = 1.06
+    gamma: float = 2.2
+    distance_m: tuple[float, float] | None = None
+
+
+def random_look(rng: np.random.Generator, *, distance_m: tuple[float, float] | None = None) -> CalibLook:
+    """A random :class:`CalibLook` spanning what real calibration sets vary in.
+
+    Ranges: print white 0.6-0.9 and black 0.03-0.2; gloss 0-1.5 in half of the looks; defocus
+    sigma up to 0.4-1.6 px; motion up to 0-3 px in a third; noise x0.5-3; JPEG 70-95 in half;
+    vignetting 0.1-0.5 per camera; right gain 0.85-1.2; gamma 1.8-2.6.
+    """
+    return CalibLook(
+        white=float(rng.uniform(0.6, 0.9)), black=float(rng.uniform(0.03, 0.2)),
+        gloss=float(rng.uniform(0.0, 1.5)) if rng.uniform() < 0.5 else 0.0,
+        defocus_px=float(rng.uniform(0.4, 1.6)),
+        motion_px=float(rng.uniform(0.0, 3.0)) if rng.uniform() < 0.33 else 0.0,
+        noise_scale=float(rng.uniform(0.5, 3.0)),
+        jpeg_quality=int(rng.integers(70, 96)) if rng.uniform() < 0.5 else None,
+        vignetting=(float(rng.uniform(0.1, 0.5)), float(rng.uniform(0.1, 0.5))),
+        gain_right=float(rng.uniform(0.85, 1.2)), gamma=float(rng.uniform(1.8, 2.6)), distance_m=distance_m)
+
+
+def random_lens_rig(rig: StereoRig, rng: np.random.Generator, *, strength: float = 1.0) -> StereoRig:
+    """``rig`` with each camera's radial distortion redrawn: k1 in [-0.45, -0.05] * strength
+    (barrel, up to stronger than the built-in rigs), k2 and k3 such that the mapping stays
+    monotonic over the image, tangential terms up to 1e-3. Intrinsics and extrinsics kept."""
+    from ..rig import CameraModel
+
+    cams = []
+    for cam in (rig.left, rig.right):
+        k1 = float(rng.uniform(-0.45, -0.05)) * strength
+        k2 = float(-0.4 * k1 * rng.uniform(0.2, 1.0))
+        k3 = float(rng.uniform(-0.3, 0.3) * abs(k1) * 0.1)
+        d = [k1, k2, float(rng.uniform(-1e-3, 1e-3)), float(rng.uniform(-1e-3, 1e-3)), k3]
+        cams.append(CameraModel(cam.K, np.array(d), cam.image_size, cam.distortion_model, name=cam.name))
+    return replace(rig, left=cams[0], right=cams[1])
+
+
+def _post_radiance(rad: np.ndarray, obj: np.ndarray, look: CalibLook, gloss_uv, motion) -> np.ndarray:
+    """Gloss highlight on the board's pixels and motion streak, on linear radiance (full res)."""
+    import cv2
+
+    if look.gloss > 0 and gloss_uv is not None:
+        H, W = rad.shape[:2]
+        u0, v0, r = gloss_uv[0] * W, gloss_uv[1] * H, gloss_uv[2] * W
+        yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
+        blob = np.exp(-((xx - u0) ** 2 + (yy - v0) ** 2) / (2 * r * r)).astype(np.float32)
+        white = float(np.percentile(rad[obj == 1].mean(axis=1), 95)) if np.any(obj == 1) else 1.0
+        rad = rad + (look.gloss * white * blob * (obj == 1))[..., None]
+    if motion is not None:
+        length, ang = motion
+        n = max(1, int(np.ceil(length)) * 2 + 1)
+        k = np.zeros((n, n), np.float32)
+        c = n // 2
+        for t in np.linspace(-length / 2, length / 2, 4 * n):
+            k[int(round(c + t * np.sin(ang))), int(round(c + t * np.cos(ang)))] += 1.0
+        rad = cv2.filter2D(rad, -1, k / k.sum(), borderType=cv2.BORDER_REPLICATE)
+    return rad
+
+
 def board_margin_m(board: Board) -> float:
     """Width of the printed white margin around the pattern."""
     return board.square_size_m * (1.0 if board.kind == "chessboard" else 0.5)
@@ -83,9 +177,9 @@ def _charuco_texture(kind, cols, rows, square_m, marker_m, dictionary, legacy):
     return {"pyramid": tuple(pyr), "px_per_m": p / square_m, "origin_m": (-m / p * square_m, -m / p * square_m)}
 
 
-def _board_texture(board: Board):
+def _board_texture(board: Board, look: CalibLook = CalibLook()):
     info = {"kind": board.kind, "square_m": board.square_size_m, "area": _pattern_area(board),
-            "white": 0.82, "black": 0.045}
+            "white": look.white, "black": look.black}
     if board.kind == "charuco":
         info.update(_charuco_texture(board.kind, board.cols, board.rows, board.square_size_m,
                                      board.marker_size_m, board.dictionary, board.legacy_pattern))
@@ -118,7 +212,7 @@ def _outline(board: Board, n=9):
     return np.stack([xs, ys, np.zeros_like(xs)], 1)
 
 
-def _sample_pose(rig: StereoRig, board: Board, rng, partial: bool):
+def _sample_pose(rig: StereoRig, board: Board, rng, partial: bool, distance_m=None):
     """A random board pose seen by both cameras (rejection sampling)."""
     cam = rig.left
     W, H = cam.image_size.as_tuple()
@@ -129,7 +223,7 @@ def _sample_pose(rig: StereoRig, board: Board, rng, partial: bool):
     outline = _outline(board)
     for _ in range(4000):
         frac = rng.uniform(0.3, 0.75) if not partial else rng.uniform(0.45, 1.0)
-        Z = cam.fx * bw / (frac * W)
+        Z = cam.fx * bw / (frac * W) if distance_m is None else rng.uniform(*distance_m)
         if not BOARD_DISTANCE_M[0] <= Z <= BOARD_DISTANCE_M[1]:
             continue
         # board centre anywhere in the image, the corners included
@@ -176,6 +270,31 @@ def _sample_pose(rig: StereoRig, board: Board, rng, partial: bool):
                           field="board")
 
 
+def _look_sensors(look: CalibLook | None):
+    """The light preset (noise) and the two sensor models of a look."""
+    light = rd.LIGHTS["moderate"]
+    if look is None:
+        return light, (rd.SENSOR_LEFT, rd.SENSOR_RIGHT)
+    light = replace(light, shot_noise=light.shot_noise * look.noise_scale ** 2,
+                    read_noise=light.read_noise * look.noise_scale)
+    left = replace(rd.SENSOR_LEFT, vignetting=look.vignetting[0], gamma=look.gamma)
+    right = replace(rd.SENSOR_RIGHT, gain=rd.SENSOR_LEFT.gain * look.gain_right, vignetting=look.vignetting[1],
+                    gamma=look.gamma)
+    return light, (left, right)
+
+
+def _view_look(look: CalibLook | None, lrng, blur: float):
+    """One view's draws of a look: blur sigma (px), gloss spot (u, v, radius as fractions of the
+    image) or None, motion (length px, direction rad) or None."""
+    if look is None:
+        return blur, None, None
+    vblur = float(np.hypot(blur, look.defocus_px * lrng.uniform(0.4, 1.0)))
+    gloss_uv = (float(lrng.uniform(0.2, 0.8)), float(lrng.uniform(0.2, 0.8)), float(lrng.uniform(0.1, 0.35)))
+    length = float(look.motion_px * lrng.uniform(0.0, 1.0))
+    motion = (length, float(lrng.uniform(0, np.pi))) if length > 0.3 else None
+    return vblur, gloss_uv, motion
+
+
 def _check_args(rig, board, n_views, supersample):
     if not isinstance(rig, StereoRig) or rig.image_size is None:
         raise ValidationError("must be a StereoRig with an image size", field="rig")
@@ -189,7 +308,8 @@ def _check_args(rig, board, n_views, supersample):
 
 def calibration_views(rig: StereoRig, board: Board, n_views: int, *, seed: int, partial: bool = False,
                       light_variation: bool = True, noise: bool = True, supersample: int = 2,
-                      images: bool = True, blur: float = 0.0, bayer: bool = False) -> list[CalibView]:
+                      images: bool = True, blur: float = 0.0, bayer: bool = False,
+                      look: CalibLook | None = None) -> list[CalibView]:
     """Render ``n_views`` stereo views of ``board`` at random poses visible in both cameras.
 
     Poses cover distances (the board fills 30-75 % of the width), tilts up to 50 deg and board
@@ -197,7 +317,10 @@ def calibration_views(rig: StereoRig, board: Board, n_views: int, *, seed: int, 
     board run out of the frame (30-100 % of the corners inside). ``light_variation`` varies
     the exposure and the sun per view. ``images=False`` returns only poses and true corners
     (fast, for calibration-maths tests). ``blur`` (sigma, px) and ``bayer`` as in
-    :func:`stereoloc.sim.render_pair`.
+    :func:`stereoloc.sim.render_pair`. ``look`` (see :class:`CalibLook`, :func:`random_look`):
+    print, gloss, blur, noise, JPEG, vignetting, gain mismatch, tone curve and distance range;
+    its per-view draws come from their own stream, so the poses are those of ``look=None``
+    unless ``look.distance_m`` is set.
     """
     _check_args(rig, board, n_views, supersample)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xCA1B]))
@@ -206,11 +329,13 @@ def calibration_views(rig: StereoRig, board: Board, n_views: int, *, seed: int, 
     T_alley_right = T_alley_left @ rig.T_left_right
     obj = board.object_points()
     ids = np.arange(len(obj))
-    tex = _board_texture(board)
+    tex = _board_texture(board, look or CalibLook())
     tables = noise_tables(int(rng.integers(0, 2**31 - 1)))
+    lrng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x100C]))
+    light, sensors = _look_sensors(look)
     views = []
     for k in range(int(n_views)):
-        T = _sample_pose(rig, board, rng, partial)
+        T = _sample_pose(rig, board, rng, partial, None if look is None else look.distance_m)
         cl, _ = _project(rig.left, T, obj)
         cr, _ = _project(rig.right, rig.T_right_left @ T, obj)
         scale = float(rng.uniform(0.55, 1.35)) if light_variation else 1.0
@@ -232,12 +357,17 @@ def calibration_views(rig: StereoRig, board: Board, n_views: int, *, seed: int, 
                                      ground_kind="floor")
             nss = np.random.SeedSequence([nseed, 0x5E45])
             rngs = [np.random.default_rng(s) for s in nss.spawn(2)]
+            vblur, gloss_uv, motion = _view_look(look, lrng, blur)
             out = []
-            for i, (cam, Ta, sensor) in enumerate(((rig.left, T_alley_left, rd.SENSOR_LEFT),
-                                                   (rig.right, T_alley_right, rd.SENSOR_RIGHT))):
-                rad, _, _, _ = rd.trace(cam, Ta, prims, ss=int(supersample), shade=ctx)
-                out.append(rd.expose(rd.downsample(rad, int(supersample)), cam, sensor, rd.LIGHTS["moderate"],
-                                     rng=rngs[i], noise=noise, blur=blur, exposure_scale=scale, bayer=bayer))
+            for i, (cam, Ta, sensor) in enumerate(((rig.left, T_alley_left, sensors[0]),
+                                                   (rig.right, T_alley_right, sensors[1]))):
+                rad, _, hit, _ = rd.trace(cam, Ta, prims, ss=int(supersample), shade=ctx)
+                if look is not None:
+                    mot = None if motion is None else (motion[0] * int(supersample), motion[1])
+                    rad = _post_radiance(rad, hit, look, gloss_uv, mot)
+                out.append(rd.expose(rd.downsample(rad, int(supersample)), cam, sensor, light,
+                                     rng=rngs[i], noise=noise, blur=vblur, exposure_scale=scale, bayer=bayer,
+                                     jpeg_quality=None if look is None else look.jpeg_quality))
             left, right = out
         views.append(CalibView(left=left, right=right, corners_left=cl, corners_right=cr, ids=ids.copy(),
                                T_left_board=T, light_scale=scale))
