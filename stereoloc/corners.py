@@ -308,6 +308,8 @@ SADDLE_RADIUS_FRACTION = 0.3
 SADDLE_SIGMA_FRACTION = 0.15
 SADDLE_MIN_SIGMA_PX = 0.7
 SADDLE_ITERATIONS = 5
+#: the saddle's curvature times the patch area must reach this many grey levels
+SADDLE_MIN_CONTRAST = 2.0
 
 
 @lru_cache(maxsize=16)
@@ -354,7 +356,8 @@ def saddle_refine(gray: np.ndarray, uv_px: np.ndarray, spacing_px: np.ndarray) -
             sm = cv2.GaussianBlur(patch, (0, 0), sig)
             a, b, c, d, e, _f = solver @ sm[pad - r:pad + r + 1, pad - r:pad + r + 1].ravel().astype(np.float64)
             det = 4 * a * c - b * b
-            if det >= 0:                                  # not a saddle: leave it
+            # not a saddle, or too faint to be one (a flat patch fits noise): leave it
+            if det >= 0 or np.sqrt(-det) * r * r < SADDLE_MIN_CONTRAST:
                 break
             step = np.array([(-2 * c * d + b * e) / det, (b * d - 2 * a * e) / det])
             if not np.all(np.isfinite(step)) or np.hypot(*step) > 0.5 * r:

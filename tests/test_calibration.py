@@ -275,6 +275,35 @@ def test_bad_options_raise(seed_views):
         calibrate_stereo(seed_views, BOARDS["seed"], distortion="fisheye")
     with pytest.raises(ValidationError):
         calibrate_stereo(seed_views, BOARDS["seed"], min_pairs=2)
+    with pytest.raises(ValidationError, match="refinement"):
+        calibrate_stereo(seed_views, BOARDS["seed"], refinement="magic")
+    with pytest.raises(ValidationError, match="depth_target_pct"):
+        calibrate_stereo(seed_views, BOARDS["seed"], depth_target_pct=0.0)
+
+
+def test_depth_uncertainty_decides_the_verdict_against_the_target(seed_views):
+    # the same views: a target far below what 20 views give is flagged with what to add, a
+    # generous one is not
+    strict = calibrate_stereo(seed_views, BOARDS["seed"], depth_target_pct=1e-4)
+    loose = calibrate_stereo(seed_views, BOARDS["seed"], depth_target_pct=100.0)
+    assert np.isfinite(strict.depth_std_pct) and strict.depth_std_pct == pytest.approx(loose.depth_std_pct)
+    assert strict.verdict == "poor" and any("depth error" in r and "add" in r for r in strict.reasons)
+    assert not any("depth error" in r for r in loose.reasons)
+
+
+def test_jackknife_checks_the_solver_sigmas(seed_result, truth):
+    # synthetic corners with independent noise: the solver's covariance is right, so the
+    # jackknife agrees with it within its own sampling error (8 groups: a factor ~2), and the
+    # reported figure is the larger of the two
+    res = seed_result
+    for k in ("fx_left", "cx_left", "fy_right", "cy_right"):
+        s, j = res.param_std_solver[k], res.param_std_jackknife[k]
+        assert 0.3 < j / s < 3.0, (k, s, j)
+        assert res.param_std[k] == max(s, j)
+    assert res.param_std["baseline_m"] == res.param_std_jackknife["baseline_m"]
+    e = rig_errors(res.rig, truth)
+    assert e["baseline"] * truth.baseline_m <= 3 * res.param_std["baseline_m"]
+    assert e["rotation_deg"] <= 3 * res.param_std["rotation_deg"]
 
 
 def test_degenerate_views_raise_calibration_error(seed_views):

@@ -57,6 +57,12 @@ def test_calibrate_real_set_writes_rig_and_report(cli, shared_data, tmp_path):
     assert rig.left.fx == pytest.approx(535.9, rel=0.01) and rig.left.cx == pytest.approx(342.3, abs=3)
     assert rig.baseline_m / 0.025 == pytest.approx(3.34, rel=0.02)
     assert rep["epipolar_rms_px"] < 0.3
+    # the corner refinement was chosen on these views, and said so
+    assert set(rep["refinement_heldout_rms_px"]) == {"detector", "subpix", "saddle"}
+    scores = rep["refinement_heldout_rms_px"]
+    assert rep["corner_refinement"] == min(scores, key=scores.get)
+    assert f"corner refinement {rep['corner_refinement']}" in out
+    assert rep["depth_std_pct"] > 0 and rep["param_std"]["fx_left"] >= rep["param_std_solver"]["fx_left"]
     md = (tmp_path / "report" / "report.md").read_text()
     assert "**Verdict:" in md and "left01.jpg" in md and "![view_errors](view_errors.png)" in md
     for png in ("view_errors.png", "coverage.png", "view_spread.png", "rectified_example.png"):
@@ -137,6 +143,8 @@ def test_option_errors(cli, tmp_path):
     assert "--min-pairs" in line
     line = one_line_error(*cli("calibrate", "--left", empty, *BOARD, "--workers", "0")[::2])
     assert "--workers" in line
+    line = one_line_error(*cli("calibrate", "--left", empty, *BOARD, "--depth-target-pct", "0")[::2])
+    assert "--depth-target-pct" in line
     line = one_line_error(*cli("calibrate", "--sbs", "--left", empty, "--right", empty, *BOARD)[::2])
     assert "--right" in line
     line = one_line_error(*cli("calibrate", "--sbs", "--left", empty, *BOARD)[::2])

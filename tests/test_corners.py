@@ -266,3 +266,70 @@ def test_gray_conversions(view_9x6):
     for im in (bgr, bgra, img[:, :, None], img.astype(np.float32) / 255.0):
         c = detect_corners(im, BOARD_9x6)
         assert c.found and np.linalg.norm(c.uv_px - truth, axis=1).max() < CORNER_TOL_PX
+
+
+# -- corner refinements ------------------------------------------------------------------------
+def _blurred_corner(u0, v0, angle_deg, size=41, sigma=1.0, ss=16):
+    """A chessboard X-junction at (u0, v0) (pixel-centre coordinates), edges turned by
+    ``angle_deg``, area-sampled (ss x ss per pixel) and Gaussian-blurred: (size, size) uint8.
+    (An axis-aligned edge is exact only on the 1/ss sample grid: the test places it there.)"""
+    import cv2
+
+    n = size * ss
+    c = (np.arange(n) + 0.5) / ss - 0.5
+    xx, yy = np.meshgrid(c - u0, c - v0)
+    a = np.radians(angle_deg)
+    p, q = np.cos(a) * xx + np.sin(a) * yy, -np.sin(a) * xx + np.cos(a) * yy
+    img = np.where(p * q > 0, 200.0, 30.0)
+    img = img.reshape(size, ss, size, ss).mean(axis=(1, 3))
+    return np.clip(np.rint(cv2.GaussianBlur(img, (0, 0), sigma)), 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("u0,v0,angle", [(20.3125, 19.8125, 0.0), (19.61, 20.27, 23.0), (20.05, 20.45, -37.0)])
+def test_saddle_refine_finds_a_blurred_corner(u0, v0, angle):
+    from stereoloc.corners import saddle_refine
+
+    img = _blurred_corner(u0, v0, angle)
+    start = np.array([[round(u0) + 0.7, round(v0) - 0.6]])
+    uv = saddle_refine(img, start, np.array([12.0]))
+    assert np.hypot(*(uv[0] - [u0, v0])) < 0.02, uv
+
+
+def test_saddle_refine_leaves_a_flat_patch_alone():
+    from stereoloc.corners import saddle_refine
+
+    flat = np.full((41, 41), 128, np.uint8)
+    assert np.allclose(saddle_refine(flat, np.array([[20.2, 19.9]]), np.array([12.0])), [[20.2, 19.9]])
+
+
+def test_detection_carries_every_refinement_and_pairing_keeps_them_aligned():
+    from stereoloc.corners import REFINEMENTS
+
+    board = Board("chessboard", 7, 11, 0.04)        # symmetric: pairing may renumber the right image
+    tex, m = chessboard_texture(board)
+    H = np.array([[1.0, 0.05, 90.0], [0.02, 1.0, 60.0], [0.0, 0.0, 1.0]])
+    img = warp(tex, H)
+    c = detect_corners(img, board)
+    assert c.found and set(c.candidates) == set(REFINEMENTS) and c.refinement == "detector"
+    assert np.array_equal(c.uv_px, c.candidates["detector"])
+    sub = c.subset(c.ids[::-1][:10])
+    assert np.array_equal(sub.refined("saddle").uv_px, c.candidates["saddle"][::-1][:10])
+    flipped = Corners(c.uv_px[::-1], c.ids, c.image_size, c.method,
+                      candidates={k: v[::-1] for k, v in c.candidates.items()})
+    p = pair_corners(c, flipped, board)
+    assert np.allclose(p.right.uv_px, c.uv_px)
+    for k in REFINEMENTS:
+        assert np.allclose(p.right.candidates[k], c.candidates[k])
+    assert np.array_equal(p.refined("saddle").uv_right_px, c.candidates["saddle"])
+
+
+def test_candidates_must_match_the_corners():
+    with pytest.raises(ValidationError, match="candidate"):
+        Corners(np.zeros((3, 2)), np.arange(3), ImageSize(10, 10), "sb", candidates={"x": np.zeros((2, 2))})
+
+
+def test_refine_corners_rejects_an_unknown_method():
+    from stereoloc.corners import refine_corners
+
+    with pytest.raises(ValidationError, match="refinement"):
+        refine_corners(np.zeros((20, 20), np.uint8), np.zeros((4, 2)), (2, 2), "magic")

@@ -174,17 +174,21 @@ def _edge_advice(cov: Coverage, axis: str) -> str:
 
 def depth_advice(covs, n_views: int, depth_pct: float, target_pct: float) -> str:
     """What to add so that 3 sigma of the calibration's depth error fits the target."""
-    need = int(np.ceil(n_views * (3 * depth_pct / target_pct) ** 2))
-    tips = [f"more views (the error falls as 1/sqrt(views): about {need} views of this kind)"]
+    factor = (3 * depth_pct / target_pct) ** 2
     left = covs[0]
     sp = left.spread()
+    tips = []
     if sp["size"] < SPREAD_TARGETS["size"]:
-        tips.append("views with the board closer to the cameras (it should fill most of the image)")
+        tips.append("the board closer to the cameras (filling most of the image)")
     if sp["skew"] < SPREAD_TARGETS["skew"]:
-        tips.append("views with the board tilted by 30-45 degrees")
+        tips.append("the board tilted by 30-45 degrees")
     if min(left.span_u, left.span_v) < 0.9 or left.cells_covered < 0.6:
-        tips.append("views with the board in the corners of the image")
-    return ", ".join(tips)
+        tips.append("the board in the corners of the image")
+    more = (f"about {int(np.ceil(n_views * factor))} views like these (the error falls as 1/sqrt(views))"
+            if factor <= 4 else f"{factor:.0f} times as many views like these")
+    if tips:
+        return "views with " + ", with ".join(tips) + f"; otherwise {more}"
+    return more
 
 
 def _verdict(*, rms, epi, sq_rel, pairs, n_rejected, n_total, covs, std, K1, depth=None):

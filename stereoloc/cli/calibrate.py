@@ -42,6 +42,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     s = p.add_argument_group("solve")
     s.add_argument("--distortion", choices=("auto", "k1k2", "k1k2k3", "rational"), default="auto",
                    help="lens distortion model; auto compares them on held-out views (default auto)")
+    s.add_argument("--refinement", choices=("auto", "detector", "subpix", "saddle"), default="auto",
+                   help="corner refinement; auto compares them on held-out views (default auto)")
+    s.add_argument("--depth-target-pct", type=float, default=0.5, metavar="PCT",
+                   help="depth accuracy needed at 5 m from the calibration alone, %% (default 0.5); the "
+                        "verdict says when 3 sigma of the calibration's depth error is above it")
     s.add_argument("--keep-all", action="store_true", help="do not reject outlier views")
     s.add_argument("--min-pairs", type=int, default=4, metavar="N",
                    help="fewest usable pairs to calibrate from (default 4, at least 4)")
@@ -86,6 +91,8 @@ def run(args) -> int:
     board = board_from_args(args)
     if args.min_pairs < 4:
         raise ValidationError(f"must be at least 4, got {args.min_pairs}", field="--min-pairs")
+    if not args.depth_target_pct > 0:
+        raise ValidationError(f"must be a positive number, got {args.depth_target_pct}", field="--depth-target-pct")
     if args.workers is not None and args.workers < 1:
         raise ValidationError(f"must be at least 1, got {args.workers}", field="--workers")
     unpaired: list[str] = []
@@ -152,7 +159,8 @@ def run(args) -> int:
 
     try:
         cal = calibrate_stereo(pairs, board, distortion=args.distortion, reject_outliers=not args.keep_all,
-                               min_pairs=args.min_pairs)
+                               min_pairs=args.min_pairs, refinement=args.refinement,
+                               depth_target_pct=args.depth_target_pct)
     except CalibrationError as e:
         if e.source is not None:
             raise
@@ -172,6 +180,10 @@ def run(args) -> int:
           f"epipolar {cal.epipolar_rms_px:.3f} px")
     print(f"baseline {cal.rig.baseline_m * 1000:.2f} mm; square size measured {cal.square_size_measured_m * 1000:.3f} mm "
           f"(given {board.square_size_m * 1000:.3f} mm, {100 * sq_rel:+.2f} %)")
+    if cal.refinement_scores:
+        print(f"corner refinement {cal.refinement} (held-out RMS " + ", ".join(
+            f"{k} {v:.3f} px" for k, v in cal.refinement_scores.items()) + ")")
+    print(f"depth error from the calibration at {cal.depth_check_m:g} m: {cal.depth_std_pct:.2f} % (1 sigma)")
     print(f"verdict: {cal.verdict}")
     for r in cal.reasons:
         print(f"  - {r}")
@@ -181,7 +193,8 @@ def run(args) -> int:
     print(f"wrote {out}")
     report_dir = Path(args.report_dir) if args.report_dir else out.parent / f"{out.stem}_report"
     inputs = {"left": args.left, "right": args.right, "sbs": bool(args.sbs), "distortion": args.distortion,
-              "keep_all": bool(args.keep_all), "unreadable": unreadable}
+              "keep_all": bool(args.keep_all), "refinement": args.refinement,
+              "depth_target_pct": args.depth_target_pct, "unreadable": unreadable}
     example = None
     if not args.no_figures and cal.views:
         # the pair with the median error, rectified, for checking rows by eye

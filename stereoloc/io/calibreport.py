@@ -77,6 +77,13 @@ def report_dict(cal, *, unpaired: Sequence[str] = (), inputs: dict[str, Any] | N
         "rotation_deg": rig.rotation_angle_deg,
         "t_right_left_m": rig.t_right_left_m.tolist(),
         "param_std": dict(cal.param_std),
+        "param_std_solver": dict(cal.param_std_solver),
+        "param_std_jackknife": {k: v for k, v in cal.param_std_jackknife.items() if k != "depth_rel"},
+        "depth_std_pct": _f(cal.depth_std_pct),
+        "depth_check_m": cal.depth_check_m,
+        "depth_target_pct": _f(cal.depth_target_pct),
+        "corner_refinement": cal.refinement,
+        "refinement_heldout_rms_px": {k: _f(v) for k, v in cal.refinement_scores.items()},
         "views": [{"left": v.left, "right": v.right, "n_corners": v.n_corners, "rms_left_px": v.rms_left_px,
                    "rms_right_px": v.rms_right_px, "epipolar_rms_px": v.epipolar_rms_px,
                    "square_size_m": v.square_size_m, "distance_m": v.distance_m} for v in cal.views],
@@ -125,7 +132,13 @@ def _markdown(cal, d: dict[str, Any], figures: Sequence[str]) -> str:
              f"{cal.board.square_size_m * 1000:.3f} mm, {100 * sq_rel:+.2f} %)",
              "board size triangulated back with the calibrated rig"),
             ("baseline", f"{rig.baseline_m * 1000:.2f} mm (std {_std(cal, 'baseline_m', '.2e')} m)", ""),
-            ("rotation between cameras", f"{rig.rotation_angle_deg:.3f} deg", ""),
+            ("rotation between cameras", f"{rig.rotation_angle_deg:.3f} deg (std {_std(cal, 'rotation_deg', '.3f')} deg)",
+             ""),
+            (f"depth error at {cal.depth_check_m:g} m", f"{cal.depth_std_pct:.2f} % (1 sigma; needed "
+             f"{cal.depth_target_pct:g} % at 3 sigma)",
+             "what the calibration's own uncertainty does to every measured distance"),
+            ("corner refinement", cal.refinement,
+             "chosen by held-out reprojection error on these views" if cal.refinement_scores else ""),
             ("views used / rejected", f"{len(cal.views)} / {len(cal.rejected)}", ""),
             ("single corners left out", str(cal.corners_dropped),
              "corners the detector misplaced (residual > 6 robust sigmas and > 1 px)"),
@@ -134,7 +147,7 @@ def _markdown(cal, d: dict[str, Any], figures: Sequence[str]) -> str:
             ("board", cal.board.describe(), ""),
         ]),
         "",
-        "## Intrinsics (standard deviations from the mono solve)",
+        "## Intrinsics (± one standard deviation: the larger of the solver's and a jackknife over views)",
         "",
     ]
     rows = []
@@ -150,6 +163,11 @@ def _markdown(cal, d: dict[str, Any], figures: Sequence[str]) -> str:
                             [(k, "not used (failed, or folds back beyond the image)" if not math.isfinite(v) else f"{v:.4f}",
                               "yes" if k == cal.distortion else "")
                              for k, v in cal.model_selection.items()]), ""]
+    if cal.refinement_scores:
+        lines += ["## Corner refinement (held-out reprojection RMS, K-fold over views)", "",
+                  _md_table(("method", "held-out RMS [px]", "chosen"),
+                            [(k, "failed" if not math.isfinite(v) else f"{v:.4f}", "yes" if k == cal.refinement else "")
+                             for k, v in cal.refinement_scores.items()]), ""]
     lines += ["## Per-pair errors", "",
               _md_table(("left", "right", "corners", "RMS left [px]", "RMS right [px]", "epipolar [px]",
                          "square [mm]", "distance [m]"),
