@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Calibration speed: seconds for 20 and 40 stereo pairs at 1280x720, files to rig.
 
-    .venv/bin/python benchmarks/bench_calibration.py [--quick]
+    .venv/bin/python benchmarks/bench_calibration.py [--quick] [--spread [--seeds 101,102,...]]
 
 Renders 40 views of the seed's board (8x12 squares, 40 mm) with the example rig (simulator,
 no supersampling; not timed), writes them as PNG, then times what ``stereoloc calibrate`` does:
@@ -11,6 +11,15 @@ the same run on the same corners: plain OpenCV, ``calibrateCamera`` for each cam
 ``stereoCalibrate`` with ``CALIB_FIX_INTRINSIC`` (what OpenCV's stereo_calib sample does).
 Accuracy against the true rig is given for both. Target (issue 4): <= 60 s for 40 pairs.
 ``--quick``: 8 and 16 pairs at 640x360 (smoke run).
+
+``--spread``: accuracy and honesty of the standard deviations over random looks
+(``stereoloc.sim.calib.random_look``: print, gloss, blur, noise, JPEG, vignetting, gain mismatch,
+tone curve; every other seed also a random lens, ``random_lens_rig``) on seeds that are NOT the
+tuning seeds (1-4): the example rig with the seed board, the cheap 640x480 rig (6 cm baseline)
+with a 9x6 board of 30 mm squares filling 30-75 % of the width, and the same at 0.6-1.5 m.
+20 pairs each. Per configuration: median and worst of the errors, of |error| / sigma (the
+reported sigma covers the error when <= 3) and of sigma / value, for ``auto`` corners and for
+the detector's own corners.
 """
 from __future__ import annotations
 
@@ -61,10 +70,91 @@ def opencv_baseline(pairs, board, size):
     return rms, StereoRig.from_opencv(CameraModel(K1, D1.ravel()), CameraModel(K2, D2.ravel()), R, T)
 
 
+SPREAD_CONFIGS = (("example", "seed board 7x11, 40 mm", None),
+                  ("cheap", "9x6, 30 mm", None),
+                  ("cheap", "9x6, 30 mm at 0.6-1.5 m", (0.6, 1.5)))
+SPREAD_KEYS = ("fx_left", "fy_left", "cx_left", "cy_left", "fx_right", "fy_right", "cx_right", "cy_right",
+               "baseline_m", "rotation_deg")
+
+
+def _spread_one(rig_name, dist, seed, n_views, refinement):
+    from stereoloc.board import Board
+    from stereoloc.calibration import calibrate_stereo
+    from stereoloc.corners import detect_corners_many, pair_corners
+    from stereoloc.frames import rotation_angle_deg
+    from stereoloc.sim.calib import calibration_views, random_lens_rig, random_look
+    from stereoloc.sim.rigs import rig_by_name
+
+    rng = np.random.default_rng(seed)
+    truth = rig_by_name(rig_name)
+    if seed % 2:
+        truth = random_lens_rig(truth, rng, strength=1.2)
+    board = Board("chessboard", 7, 11, 0.04) if rig_name == "example" else Board("chessboard", 9, 6, 0.03)
+    look = random_look(rng, distance_m=dist)
+    views = calibration_views(truth, board, n_views, seed=seed, look=look, supersample=1)
+    a = detect_corners_many([v.left for v in views], board, workers=2, progress=False)
+    b = detect_corners_many([v.right for v in views], board, workers=2, progress=False)
+    pairs = [pair_corners(x, y, board, left_name=f"l{k}", right_name=f"r{k}") for k, (x, y) in enumerate(zip(a, b))]
+    out = []
+    for ref in refinement:
+        (cal), t, c = timed(lambda: calibrate_stereo(pairs, board, refinement=ref))
+        est = cal.rig
+        val, err = {}, {}
+        for side in ("left", "right"):
+            for k in ("fx", "fy", "cx", "cy"):
+                val[f"{k}_{side}"] = getattr(getattr(est, side), k)
+                err[f"{k}_{side}"] = val[f"{k}_{side}"] - getattr(getattr(truth, side), k)
+        val["baseline_m"], err["baseline_m"] = est.baseline_m, est.baseline_m - truth.baseline_m
+        val["rotation_deg"] = est.rotation_angle_deg
+        err["rotation_deg"] = rotation_angle_deg(est.R_right_left @ truth.R_right_left.T)
+        e = errors(est, truth)
+        z = {k: abs(err[k]) / cal.param_std[k] for k in SPREAD_KEYS}
+        frac = {k: cal.param_std[k] / abs(val[k]) for k in SPREAD_KEYS}
+        out.append(dict(ref=ref, chosen=cal.refinement, used=len(cal.views), focal=e[0], pp=e[1], base=e[2], rot=e[3],
+                        zmax=max(z.values()), zkey=max(z, key=z.get), frac=max(v for k, v in frac.items() if k != "rotation_deg"),
+                        frac_rot=frac["rotation_deg"], depth=cal.depth_std_pct, verdict=cal.verdict, cpu=c))
+    return out
+
+
+def spread(seeds, n_views) -> int:
+    print(f"## Calibration accuracy over random looks ({n_views} pairs, seeds {', '.join(map(str, seeds))})")
+    print()
+    print("Errors against the true rig: fx/fy [%] and cx/cy [px] the worst of both cameras; z = the worst "
+          "|error| / reported sigma over fx..cy, baseline and rotation (<= 3: covered); sigma/value the "
+          "largest over fx..cy and baseline (rotation apart: its value is below 1 deg).")
+    print()
+    print("| rig, board | corners | seeds | chosen | focal [%] median / worst | principal [px] median / worst | "
+          "baseline [%] median / worst | rotation [deg] median / worst | z median / worst | covered (z <= 3) | "
+          "sigma/value worst [%] | rotation sigma [%] worst | depth sigma at 5 m [%] median | solve CPU [s] median |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for rig_name, label, dist in SPREAD_CONFIGS:
+        res = {"auto": [], "detector": []}
+        for seed in seeds:
+            for r in _spread_one(rig_name, dist, seed, n_views, ("auto", "detector")):
+                res[r["ref"]].append(r)
+                print(f"<!-- {rig_name} {label} seed {seed}: {r} -->", file=sys.stderr, flush=True)
+        for ref, rows in res.items():
+            def mw(k):
+                v = np.array([r[k] for r in rows])
+                return f"{np.median(v):.3f} / {v.max():.3f}"
+            chosen = ", ".join(sorted({r['chosen'] for r in rows}))
+            cov = sum(r["zmax"] <= 3 for r in rows)
+            print(f"| {rig_name}, {label} | {ref} | {len(rows)} | {chosen} | {mw('focal')} | {mw('pp')} | {mw('base')} | "
+                  f"{mw('rot')} | {mw('zmax')} | {cov}/{len(rows)} | {100 * max(r['frac'] for r in rows):.2f} | "
+                  f"{100 * max(r['frac_rot'] for r in rows):.1f} | {np.median([r['depth'] for r in rows]):.2f} | "
+                  f"{np.median([r['cpu'] for r in rows]):.1f} |", flush=True)
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="8 and 16 pairs at 640x360")
+    ap.add_argument("--spread", action="store_true", help="accuracy and sigma coverage over random looks")
+    ap.add_argument("--seeds", default="101,102,103,104,105,106", help="look seeds for --spread (not 1-4)")
+    ap.add_argument("--views", type=int, default=20, help="pairs per calibration for --spread")
     args = ap.parse_args(argv)
+    if args.spread:
+        return spread([int(s) for s in args.seeds.split(",")], args.views)
 
     from stereoloc.board import Board
     from stereoloc.calibration import calibrate_stereo

@@ -17,7 +17,7 @@ from ..errors import CalibrationError, ValidationError
 from ..rig import CalibrationQuality, CameraModel, ImageSize, RejectedView, StereoRig
 from .quality import Coverage, ViewError, _coverage, _param_std, _verdict, stereo_checks
 from .refinement import REFINEMENT_CHOICES, apply_refinement, select_refinement
-from .uncertainty import DEPTH_CHECK_M, combine_std, depth_std_pct, jackknife_std
+from .uncertainty import DEPTH_CHECK_M, combine_std, depth_std_pct, jackknife_std, model_std
 from .solve import (DISTORTION_CHOICES, MIN_PAIRS, MIN_VIEWS_MODEL_SELECTION, RECOMMENDED_PAIRS, _N_DIST,
                     _ROS_MODEL, _cv2, _reject_loop, select_distortion_model)
 
@@ -40,7 +40,8 @@ class StereoCalibration:
     ``refinement`` is the corner refinement used and ``refinement_scores`` each compared
     method's held-out RMS (px). ``param_std`` are the honest standard deviations (the larger of
     ``param_std_solver``, OpenCV's covariance, and ``param_std_jackknife``, a re-calibration
-    over groups of views); ``depth_std_pct`` the relative depth error (1 sigma, %) they cause at
+    over groups of views, with ``param_std_model``, the lens-model term, added in quadrature;
+    see :mod:`.uncertainty`); ``depth_std_pct`` the relative depth error (1 sigma, %) they cause at
     ``depth_check_m``.
     """
 
@@ -71,6 +72,7 @@ class StereoCalibration:
     refinement_scores: dict[str, float] = field(default_factory=dict)
     param_std_solver: dict[str, float] = field(default_factory=dict)
     param_std_jackknife: dict[str, float] = field(default_factory=dict)
+    param_std_model: dict[str, float] = field(default_factory=dict)
     depth_std_pct: float = float("nan")
     depth_check_m: float = DEPTH_CHECK_M
     depth_target_pct: float = float("nan")
@@ -213,7 +215,8 @@ def calibrate_stereo(pairs: Sequence[CornerPair], board: Board, *, image_size: I
     cov_r = _coverage("right", [v.right for v in active], size, board, sol.K2, sol.D2)
     std_solver = _param_std(sol, model)
     std_jk = jackknife_std(active, board, size, model, sol, seed=seed) if jackknife else {}
-    std = combine_std(std_solver, std_jk)
+    std_model = model_std(active, board, size, model, sol) if jackknife else {}
+    std = combine_std(std_solver, std_jk, std_model)
     depth_pct = depth_std_pct(std, std_jk, float(sol.K1[0, 0]), float(np.linalg.norm(sol.T)))
     verdict, reasons = _verdict(rms=sol.rms, epi=chk.epipolar_rms_px,
                                 sq_rel=chk.square_size_measured_m / board.square_size_m - 1.0,
@@ -229,7 +232,7 @@ def calibrate_stereo(pairs: Sequence[CornerPair], board: Board, *, image_size: I
         coverage_left=cov_l, coverage_right=cov_r, verdict=verdict, reasons=reasons,
         warnings=tuple(warnings), outlier_threshold_px=float(thr), rounds=rounds, corners_dropped=dropped,
         refinement=refinement, refinement_scores=ref_scores, param_std_solver=std_solver,
-        param_std_jackknife=std_jk, depth_std_pct=depth_pct, depth_target_pct=float(depth_target_pct))
+        param_std_jackknife=std_jk, param_std_model=std_model, depth_std_pct=depth_pct, depth_target_pct=float(depth_target_pct))
 
 
 def _rig(sol, model, size, board, chk, active, rejected, std, verdict, reasons, rms_l, rms_r) -> StereoRig:

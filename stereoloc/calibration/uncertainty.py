@@ -12,6 +12,12 @@ deviation of each parameter is the larger of the two.
 Rotation: the spread is that of the rotation vector of ``R_k R^T`` (its RMS length), the same
 figure as the angle of the rotation error.
 
+Lens model: neither figure sees the error of a distortion model that is too simple for the
+lens, which is common to every view (``auto`` keeps ``k1k2`` when ``k3`` lowers the held-out
+error by less than the corner noise, yet a small true ``k3`` moves fx by tenths of a pixel).
+When the model is ``k1k2``, the solve is repeated with ``k3`` free and the difference of each
+parameter is a systematic term, added in quadrature (:func:`model_std`).
+
 Depth: what a user needs is the error of a measured distance. Points at ``depth_m`` across the
 image are projected with the full solution, triangulated back with each re-solved rig, and the
 jackknife spread of their depth (relative, RMS over the points) is the depth uncertainty the
@@ -29,7 +35,7 @@ from ..errors import CalibrationError
 from ..rig import ImageSize
 from .solve import Solution, _cv2, solve
 
-__all__ = ["JACKKNIFE_GROUPS", "DEPTH_CHECK_M", "jackknife_std", "combine_std", "depth_std_pct"]
+__all__ = ["JACKKNIFE_GROUPS", "DEPTH_CHECK_M", "jackknife_std", "model_std", "combine_std", "depth_std_pct"]
 
 #: groups of the delete-group jackknife (fewer views: one group per view)
 JACKKNIFE_GROUPS = 8
@@ -129,14 +135,40 @@ def _jk_std(theta: np.ndarray) -> float:
 _JACKKNIFE_ONLY = ("baseline_m", "rotation_deg")
 
 
-def combine_std(solver: dict[str, float], jackknife: dict[str, float]) -> dict[str, float]:
+#: the next richer distortion model whose difference is the model term
+_RICHER_MODEL = {"k1k2": "k1k2k3"}
+
+
+def model_std(views: Sequence[CornerPair], board: Board, size: ImageSize, model: str,
+              sol: Solution) -> dict[str, float]:
+    """|difference| of fx..cy, ``baseline_m`` and ``rotation_deg`` between ``sol`` and the
+    solve with the next richer distortion model; empty when there is none or it fails."""
+    richer = _RICHER_MODEL.get(model)
+    if richer is None:
+        return {}
+    try:
+        alt = solve(list(views), board, size, richer)
+    except CalibrationError:
+        return {}
+    cv2 = _cv2()
+    a, b = _params(alt), _params(sol)
+    out = {k: float(abs(a[k] - b[k])) for k in a}
+    out["rotation_deg"] = float(np.degrees(np.linalg.norm(cv2.Rodrigues(alt.R @ sol.R.T)[0])))
+    return out
+
+
+def combine_std(solver: dict[str, float], jackknife: dict[str, float],
+                model: dict[str, float] | None = None) -> dict[str, float]:
     """Per key the larger of the solver's and the jackknife's standard deviation (baseline and
-    rotation: the jackknife's, when there is one)."""
+    rotation: the jackknife's, when there is one), with the lens-model term added in quadrature."""
     out = dict(solver)
     for key, v in jackknife.items():
         if key == "depth_rel" or not np.isfinite(v):
             continue
         out[key] = float(v) if key in _JACKKNIFE_ONLY else float(max(out.get(key, 0.0), v))
+    for key, v in (model or {}).items():
+        if key in out and np.isfinite(v):
+            out[key] = float(np.hypot(out[key], v))
     return out
 
 

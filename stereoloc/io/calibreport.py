@@ -79,6 +79,7 @@ def report_dict(cal, *, unpaired: Sequence[str] = (), inputs: dict[str, Any] | N
         "param_std": dict(cal.param_std),
         "param_std_solver": dict(cal.param_std_solver),
         "param_std_jackknife": {k: v for k, v in cal.param_std_jackknife.items() if k != "depth_rel"},
+        "param_std_model": dict(cal.param_std_model),
         "depth_std_pct": _f(cal.depth_std_pct),
         "depth_check_m": cal.depth_check_m,
         "depth_target_pct": _f(cal.depth_target_pct),
@@ -147,7 +148,7 @@ def _markdown(cal, d: dict[str, Any], figures: Sequence[str]) -> str:
             ("board", cal.board.describe(), ""),
         ]),
         "",
-        "## Intrinsics (± one standard deviation: the larger of the solver's and a jackknife over views)",
+        "## Intrinsics (± one standard deviation: the larger of the solver's and a jackknife over views, with the lens-model term)",
         "",
     ]
     rows = []
