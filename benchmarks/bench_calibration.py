@@ -116,7 +116,7 @@ def _spread_one(rig_name, dist, seed, n_views, refinement):
     return out
 
 
-def spread(seeds, n_views) -> int:
+def spread(seeds, n_views, configs=None) -> int:
     print(f"## Calibration accuracy over random looks ({n_views} pairs, seeds {', '.join(map(str, seeds))})")
     print()
     print("Errors against the true rig: fx/fy [%] and cx/cy [px] the worst of both cameras; z = the worst "
@@ -127,7 +127,9 @@ def spread(seeds, n_views) -> int:
           "baseline [%] median / worst | rotation [deg] median / worst | z median / worst | covered (z <= 3) | "
           "sigma/value worst [%] | rotation sigma [%] worst | depth sigma at 5 m [%] median | solve CPU [s] median |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for rig_name, label, dist in SPREAD_CONFIGS:
+    for i, (rig_name, label, dist) in enumerate(SPREAD_CONFIGS):
+        if configs is not None and i not in configs:
+            continue
         res = {"auto": [], "detector": []}
         for seed in seeds:
             for r in _spread_one(rig_name, dist, seed, n_views, ("auto", "detector")):
@@ -152,9 +154,12 @@ def main(argv=None) -> int:
     ap.add_argument("--spread", action="store_true", help="accuracy and sigma coverage over random looks")
     ap.add_argument("--seeds", default="101,102,103,104,105,106", help="look seeds for --spread (not 1-4)")
     ap.add_argument("--views", type=int, default=20, help="pairs per calibration for --spread")
+    ap.add_argument("--configs", default=None, help="--spread configurations to run, e.g. 1,2 (default all: "
+                    + "; ".join(f"{i} {r} {b}" for i, (r, b, _) in enumerate(SPREAD_CONFIGS)) + ")")
     args = ap.parse_args(argv)
     if args.spread:
-        return spread([int(s) for s in args.seeds.split(",")], args.views)
+        configs = None if args.configs is None else {int(c) for c in args.configs.split(",")}
+        return spread([int(s) for s in args.seeds.split(",")], args.views, configs)
 
     from stereoloc.board import Board
     from stereoloc.calibration import calibrate_stereo

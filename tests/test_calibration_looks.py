@@ -15,8 +15,6 @@ from stereoloc.board import Board
 from stereoloc.calibration import calibrate_stereo
 from stereoloc.corners import REFINEMENTS, detect_corners_many, pair_corners
 
-pytestmark = pytest.mark.slow
-
 LOOK_SEED = 31
 N_VIEWS = 12
 DISTANCE_M = (0.6, 1.5)
@@ -58,6 +56,7 @@ def _true_rms(views, pairs, method):
     return float(np.sqrt(np.mean(np.concatenate(e) ** 2)))
 
 
+@pytest.mark.slow
 def test_the_held_out_choice_is_the_most_accurate_refinement(cheap_look_set, cheap_look_result):
     _, _, views, pairs = cheap_look_set
     assert sum(1 for p in pairs if len(p.ids)) >= 8
@@ -77,6 +76,7 @@ def _truth_and_estimates(rig, est):
     return truth, value
 
 
+@pytest.mark.slow
 def test_reported_sigmas_cover_the_true_error(cheap_look_set, cheap_look_result):
     from stereoloc.frames import rotation_angle_deg
 
@@ -91,3 +91,60 @@ def test_reported_sigmas_cover_the_true_error(cheap_look_set, cheap_look_result)
     assert rot_err <= COVER_SIGMAS * std["rotation_deg"], (rot_err, std["rotation_deg"])
     # the report's figures are the honest ones
     assert res.rig.quality.param_std == std and np.isfinite(res.depth_std_pct)
+
+
+# -- the looks themselves (fast: a small rig, 2 views) ------------------------------------------
+@pytest.fixture(scope="module")
+def small_rig():
+    from stereoloc.sim.rigs import cheap_rig
+
+    return cheap_rig().scaled((320, 240))
+
+
+def test_default_look_renders_exactly_the_original_views(small_rig):
+    from stereoloc.sim.calib import CalibLook, calibration_views
+
+    board = Board("chessboard", 9, 6, 0.03)
+    a = calibration_views(small_rig, board, 2, seed=5, supersample=1)
+    b = calibration_views(small_rig, board, 2, seed=5, supersample=1, look=CalibLook())
+    for x, y in zip(a, b):
+        assert np.array_equal(x.T_left_board, y.T_left_board)
+        assert np.array_equal(x.left, y.left) and np.array_equal(x.right, y.right)
+
+
+def test_a_look_changes_print_contrast_and_keeps_the_poses(small_rig):
+    from stereoloc.sim.calib import CalibLook, calibration_views
+
+    board = Board("chessboard", 9, 6, 0.03)
+    plain = calibration_views(small_rig, board, 2, seed=5, supersample=1, noise=False)
+    grey = calibration_views(small_rig, board, 2, seed=5, supersample=1, noise=False,
+                             look=CalibLook(white=0.6, black=0.25, defocus_px=1.0, jpeg_quality=75))
+
+    def contrast(v):
+        uv = v.corners_left
+        (u0, v0), (u1, v1) = np.nanmin(uv, axis=0).astype(int), np.nanmax(uv, axis=0).astype(int)
+        patch = v.left[v0:v1, u0:u1].astype(float).mean(axis=2)
+        return np.percentile(patch, 95) - np.percentile(patch, 5)
+
+    for p, g in zip(plain, grey):
+        assert np.array_equal(p.T_left_board, g.T_left_board)
+        assert contrast(g) < 0.7 * contrast(p)
+
+
+def test_distance_range_and_random_lens(small_rig):
+    from stereoloc.calibration.solve import _radial_monotonic
+    from stereoloc.sim.calib import CalibLook, calibration_views, random_lens_rig
+
+    board = Board("chessboard", 9, 6, 0.03)
+    views = calibration_views(small_rig, board, 6, seed=7, images=False, look=CalibLook(distance_m=(0.6, 1.5)))
+    centre = board.object_points().mean(axis=0)
+    z = [(v.T_left_board[:3, :3] @ centre + v.T_left_board[:3, 3])[2] for v in views]
+    assert 0.5 <= min(z) and max(z) <= 1.6
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        lens = random_lens_rig(small_rig, rng, strength=1.2)
+        assert np.array_equal(lens.left.K, small_rig.left.K) and np.array_equal(lens.T_right_left, small_rig.T_right_left)
+        for cam in (lens.left, lens.right):
+            assert -0.55 <= cam.dist[0] <= -0.05
+            corners = np.array([[0.0, 0.0], [cam.image_size.width - 1.0, cam.image_size.height - 1.0]])
+            assert _radial_monotonic(cam.K, cam.dist, cam.image_size, corners)

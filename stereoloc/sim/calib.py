@@ -112,18 +112,38 @@ def random_look(rng: np.random.Generator, *, distance_m: tuple[float, float] | N
         gain_right=float(rng.uniform(0.85, 1.2)), gamma=float(rng.uniform(1.8, 2.6)), distance_m=distance_m)
 
 
+def _monotonic_over_image(cam, d) -> bool:
+    """True when ``r_d(r)`` of distortion ``d`` increases until it is beyond 1.1 x the image
+    corners' (distorted) radius: every pixel then has one ray."""
+    W, H = cam.image_size.as_tuple()
+    corners = np.array([[-0.5, -0.5], [W - 0.5, -0.5], [-0.5, H - 0.5], [W - 0.5, H - 0.5]])
+    rd_corner = float(np.max(np.linalg.norm((corners - cam.K[:2, 2]) / np.diag(cam.K)[:2], axis=1)))
+    r = np.linspace(0.0, 4.0, 2000)
+    r2 = r * r
+    rd = r * (1 + d[0] * r2 + d[1] * r2 ** 2 + d[4] * r2 ** 3)
+    fold = np.flatnonzero(np.diff(rd) <= 0)
+    reach = rd[fold[0]] if fold.size else rd[-1]
+    return bool(reach > 1.1 * rd_corner)
+
+
 def random_lens_rig(rig: StereoRig, rng: np.random.Generator, *, strength: float = 1.0) -> StereoRig:
     """``rig`` with each camera's radial distortion redrawn: k1 in [-0.45, -0.05] * strength
-    (barrel, up to stronger than the built-in rigs), k2 and k3 such that the mapping stays
-    monotonic over the image, tangential terms up to 1e-3. Intrinsics and extrinsics kept."""
+    (barrel, up to stronger than the built-in rigs), k2 and k3 drawn with it, tangential terms up
+    to 1e-3, redrawn until the mapping stays monotonic out to 1.1 x the image corners (a real
+    lens does not fold back inside its image). Intrinsics and extrinsics kept."""
     from ..rig import CameraModel
 
     cams = []
     for cam in (rig.left, rig.right):
-        k1 = float(rng.uniform(-0.45, -0.05)) * strength
-        k2 = float(-0.4 * k1 * rng.uniform(0.2, 1.0))
-        k3 = float(rng.uniform(-0.3, 0.3) * abs(k1) * 0.1)
-        d = [k1, k2, float(rng.uniform(-1e-3, 1e-3)), float(rng.uniform(-1e-3, 1e-3)), k3]
+        for _ in range(200):
+            k1 = float(rng.uniform(-0.45, -0.05)) * strength
+            k2 = float(-0.4 * k1 * rng.uniform(0.2, 1.0))
+            k3 = float(rng.uniform(-0.3, 0.3) * abs(k1) * 0.1)
+            d = [k1, k2, float(rng.uniform(-1e-3, 1e-3)), float(rng.uniform(-1e-3, 1e-3)), k3]
+            if _monotonic_over_image(cam, d):
+                break
+        else:                                      # pragma: no cover (a mild lens always passes)
+            d = list(cam.dist[:5])
         cams.append(CameraModel(cam.K, np.array(d), cam.image_size, cam.distortion_model, name=cam.name))
     return replace(rig, left=cams[0], right=cams[1])
 
