@@ -79,22 +79,38 @@ def _images(spec: str):
     return files
 
 
-def run(args) -> int:
+def _print_result(cal, board) -> None:
+    """What the solve found, for the terminal (warnings to stderr)."""
     from pathlib import Path
 
-    from ..calibration import calibrate_stereo
-    from ..corners import detect_corners_many, pair_corners
-    from ..errors import CalibrationError, StereolocError, ValidationError
-    from ..io.calibreport import save_calibrated_rig, write_calibration_report
+    for w in cal.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    outliers = [r for r, e in zip(cal.rejected, cal.rejected_error_px) if e == e]
+    print(f"calibrated from {len(cal.views)} pairs ({len(outliers)} outliers left out), "
+          f"distortion model {cal.distortion}")
+    for r in outliers:
+        print(f"  left out {Path(r.left).name} / {Path(r.right).name}: {r.reason}")
+    if cal.corners_dropped:
+        print(f"  left out {cal.corners_dropped} single misplaced corners")
+    sq_rel = cal.square_size_measured_m / board.square_size_m - 1
+    print(f"RMS left {cal.rms_left_px:.3f} px, right {cal.rms_right_px:.3f} px, stereo {cal.rms_stereo_px:.3f} px; "
+          f"epipolar {cal.epipolar_rms_px:.3f} px")
+    print(f"baseline {cal.rig.baseline_m * 1000:.2f} mm; square size measured {cal.square_size_measured_m * 1000:.3f} mm "
+          f"(given {board.square_size_m * 1000:.3f} mm, {100 * sq_rel:+.2f} %)")
+    if cal.refinement_scores:
+        print(f"corner refinement {cal.refinement} (held-out RMS " + ", ".join(
+            f"{k} {v:.3f} px" for k, v in cal.refinement_scores.items()) + ")")
+    print(f"depth error from the calibration at {cal.depth_check_m:g} m: {cal.depth_std_pct:.2f} % (1 sigma)")
+    print(f"verdict: {cal.verdict}")
+    for r in cal.reasons:
+        print(f"  - {r}")
+
+
+def _sources(args):
+    """The image pairs to read: names, left and right sources, their loaders, unpaired images."""
+    from ..errors import ValidationError
     from ..io.images import read_image
 
-    board = board_from_args(args)
-    if args.min_pairs < 4:
-        raise ValidationError(f"must be at least 4, got {args.min_pairs}", field="--min-pairs")
-    if not args.depth_target_pct > 0:
-        raise ValidationError(f"must be a positive number, got {args.depth_target_pct}", field="--depth-target-pct")
-    if args.workers is not None and args.workers < 1:
-        raise ValidationError(f"must be at least 1, got {args.workers}", field="--workers")
     unpaired: list[str] = []
     if args.sbs:
         if args.right:
@@ -128,6 +144,25 @@ def run(args) -> int:
 
         load_r = load_l
 
+    return names, src_l, src_r, load_l, load_r, unpaired
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    from ..calibration import calibrate_stereo
+    from ..corners import detect_corners_many, pair_corners
+    from ..errors import CalibrationError, StereolocError, ValidationError
+    from ..io.calibreport import save_calibrated_rig, write_calibration_report
+
+    board = board_from_args(args)
+    if args.min_pairs < 4:
+        raise ValidationError(f"must be at least 4, got {args.min_pairs}", field="--min-pairs")
+    if not args.depth_target_pct > 0:
+        raise ValidationError(f"must be a positive number, got {args.depth_target_pct}", field="--depth-target-pct")
+    if args.workers is not None and args.workers < 1:
+        raise ValidationError(f"must be at least 1, got {args.workers}", field="--workers")
+    names, src_l, src_r, load_l, load_r, unpaired = _sources(args)
     print(f"found {len(names)} pairs" + (f" ({len(unpaired)} images without a partner)" if unpaired else ""))
     for u in unpaired:
         print(f"  unpaired: {u}")
@@ -166,27 +201,7 @@ def run(args) -> int:
             raise
         # name the images the user gave rather than the library's "views"
         raise CalibrationError(e.message, source=args.left) from None
-    for w in cal.warnings:
-        print(f"warning: {w}", file=sys.stderr)
-    outliers = [r for r, e in zip(cal.rejected, cal.rejected_error_px) if e == e]
-    print(f"calibrated from {len(cal.views)} pairs ({len(outliers)} outliers left out), "
-          f"distortion model {cal.distortion}")
-    for r in outliers:
-        print(f"  left out {Path(r.left).name} / {Path(r.right).name}: {r.reason}")
-    if cal.corners_dropped:
-        print(f"  left out {cal.corners_dropped} single misplaced corners")
-    sq_rel = cal.square_size_measured_m / board.square_size_m - 1
-    print(f"RMS left {cal.rms_left_px:.3f} px, right {cal.rms_right_px:.3f} px, stereo {cal.rms_stereo_px:.3f} px; "
-          f"epipolar {cal.epipolar_rms_px:.3f} px")
-    print(f"baseline {cal.rig.baseline_m * 1000:.2f} mm; square size measured {cal.square_size_measured_m * 1000:.3f} mm "
-          f"(given {board.square_size_m * 1000:.3f} mm, {100 * sq_rel:+.2f} %)")
-    if cal.refinement_scores:
-        print(f"corner refinement {cal.refinement} (held-out RMS " + ", ".join(
-            f"{k} {v:.3f} px" for k, v in cal.refinement_scores.items()) + ")")
-    print(f"depth error from the calibration at {cal.depth_check_m:g} m: {cal.depth_std_pct:.2f} % (1 sigma)")
-    print(f"verdict: {cal.verdict}")
-    for r in cal.reasons:
-        print(f"  - {r}")
+    _print_result(cal, board)
 
     out = Path(args.output)
     save_calibrated_rig(cal, out)
