@@ -294,13 +294,14 @@ def test_depth_uncertainty_decides_the_verdict_against_the_target(seed_views):
 def test_jackknife_checks_the_solver_sigmas(seed_result, truth):
     # synthetic corners with independent noise: the solver's covariance is right, so the
     # jackknife agrees with it within its own sampling error (8 groups: a factor ~2), and the
-    # reported figure is the larger of the two
+    # reported figure is the larger of the two with the lens-model term (k1k2 vs k3 free) added
     res = seed_result
     for k in ("fx_left", "cx_left", "fy_right", "cy_right"):
         s, j = res.param_std_solver[k], res.param_std_jackknife[k]
         assert 0.3 < j / s < 3.0, (k, s, j)
-        assert res.param_std[k] == max(s, j)
-    assert res.param_std["baseline_m"] == res.param_std_jackknife["baseline_m"]
+        assert res.param_std[k] == pytest.approx(np.hypot(max(s, j), res.param_std_model.get(k, 0.0)), rel=1e-12)
+    assert res.param_std["baseline_m"] == pytest.approx(
+        np.hypot(res.param_std_jackknife["baseline_m"], res.param_std_model.get("baseline_m", 0.0)), rel=1e-12)
     e = rig_errors(res.rig, truth)
     assert e["baseline"] * truth.baseline_m <= 3 * res.param_std["baseline_m"]
     assert e["rotation_deg"] <= 3 * res.param_std["rotation_deg"]
