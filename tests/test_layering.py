@@ -21,11 +21,8 @@ ENTRY_POINTS = {"stereoloc", "stereoloc.__main__"}
 #: Layers that do I/O, drawing or the command line; everything else is a stage or a value.
 OUTER = {"cli", "io", "plots"}
 
-#: Arrows that break the rules today and are being fixed on another branch; the coordinator
-#: removes each one after merging its fix.
-KNOWN_EXCEPTIONS = {
-    ("stereoloc.io.calibreport", "stereoloc.plots.calibration"),     # fixed by 13b
-}
+#: Arrows that break the rules today (none: keep it that way).
+KNOWN_EXCEPTIONS: set[tuple[str, str]] = set()
 
 
 def _module_name(path: Path) -> str:

@@ -42,6 +42,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     s = p.add_argument_group("solve")
     s.add_argument("--distortion", choices=("auto", "k1k2", "k1k2k3", "rational"), default="auto",
                    help="lens distortion model; auto compares them on held-out views (default auto)")
+    s.add_argument("--refinement", choices=("auto", "detector", "subpix", "saddle"), default="auto",
+                   help="corner refinement; auto compares them on held-out views (default auto)")
+    s.add_argument("--depth-target-pct", type=float, default=0.5, metavar="PCT",
+                   help="depth accuracy needed at 5 m from the calibration alone, %% (default 0.5); the "
+                        "verdict says when 3 sigma of the calibration's depth error is above it")
     s.add_argument("--keep-all", action="store_true", help="do not reject outlier views")
     s.add_argument("--min-pairs", type=int, default=4, metavar="N",
                    help="fewest usable pairs to calibrate from (default 4, at least 4)")
@@ -74,20 +79,38 @@ def _images(spec: str):
     return files
 
 
-def run(args) -> int:
+def _print_result(cal, board) -> None:
+    """What the solve found, for the terminal (warnings to stderr)."""
     from pathlib import Path
 
-    from ..calibration import calibrate_stereo
-    from ..corners import detect_corners_many, pair_corners
-    from ..errors import CalibrationError, StereolocError, ValidationError
-    from ..io.calibreport import save_calibrated_rig, write_calibration_report
+    for w in cal.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    outliers = [r for r, e in zip(cal.rejected, cal.rejected_error_px) if e == e]
+    print(f"calibrated from {len(cal.views)} pairs ({len(outliers)} outliers left out), "
+          f"distortion model {cal.distortion}")
+    for r in outliers:
+        print(f"  left out {Path(r.left).name} / {Path(r.right).name}: {r.reason}")
+    if cal.corners_dropped:
+        print(f"  left out {cal.corners_dropped} single misplaced corners")
+    sq_rel = cal.square_size_measured_m / board.square_size_m - 1
+    print(f"RMS left {cal.rms_left_px:.3f} px, right {cal.rms_right_px:.3f} px, stereo {cal.rms_stereo_px:.3f} px; "
+          f"epipolar {cal.epipolar_rms_px:.3f} px")
+    print(f"baseline {cal.rig.baseline_m * 1000:.2f} mm; square size measured {cal.square_size_measured_m * 1000:.3f} mm "
+          f"(given {board.square_size_m * 1000:.3f} mm, {100 * sq_rel:+.2f} %)")
+    if cal.refinement_scores:
+        print(f"corner refinement {cal.refinement} (held-out RMS " + ", ".join(
+            f"{k} {v:.3f} px" for k, v in cal.refinement_scores.items()) + ")")
+    print(f"depth error from the calibration at {cal.depth_check_m:g} m: {cal.depth_std_pct:.2f} % (1 sigma)")
+    print(f"verdict: {cal.verdict}")
+    for r in cal.reasons:
+        print(f"  - {r}")
+
+
+def _sources(args):
+    """The image pairs to read: names, left and right sources, their loaders, unpaired images."""
+    from ..errors import ValidationError
     from ..io.images import read_image
 
-    board = board_from_args(args)
-    if args.min_pairs < 4:
-        raise ValidationError(f"must be at least 4, got {args.min_pairs}", field="--min-pairs")
-    if args.workers is not None and args.workers < 1:
-        raise ValidationError(f"must be at least 1, got {args.workers}", field="--workers")
     unpaired: list[str] = []
     if args.sbs:
         if args.right:
@@ -123,6 +146,25 @@ def run(args) -> int:
 
         load_r = load_l
 
+    return names, src_l, src_r, load_l, load_r, unpaired
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    from ..calibration import calibrate_stereo
+    from ..corners import detect_corners_many, pair_corners
+    from ..errors import CalibrationError, StereolocError, ValidationError
+    from ..io.calibreport import save_calibrated_rig, write_calibration_report
+
+    board = board_from_args(args)
+    if args.min_pairs < 4:
+        raise ValidationError(f"must be at least 4, got {args.min_pairs}", field="--min-pairs")
+    if not args.depth_target_pct > 0:
+        raise ValidationError(f"must be a positive number, got {args.depth_target_pct}", field="--depth-target-pct")
+    if args.workers is not None and args.workers < 1:
+        raise ValidationError(f"must be at least 1, got {args.workers}", field="--workers")
+    names, src_l, src_r, load_l, load_r, unpaired = _sources(args)
     print(f"found {len(names)} pairs" + (f" ({len(unpaired)} images without a partner)" if unpaired else ""))
     for u in unpaired:
         print(f"  unpaired: {u}")
@@ -154,36 +196,22 @@ def run(args) -> int:
 
     try:
         cal = calibrate_stereo(pairs, board, distortion=args.distortion, reject_outliers=not args.keep_all,
-                               min_pairs=args.min_pairs)
+                               min_pairs=args.min_pairs, refinement=args.refinement,
+                               depth_target_pct=args.depth_target_pct)
     except CalibrationError as e:
         if e.source is not None:
             raise
         # name the images the user gave rather than the library's "views"
         raise CalibrationError(e.message, source=args.left) from None
-    for w in cal.warnings:
-        print(f"warning: {w}", file=sys.stderr)
-    outliers = [r for r, e in zip(cal.rejected, cal.rejected_error_px) if e == e]
-    print(f"calibrated from {len(cal.views)} pairs ({len(outliers)} outliers left out), "
-          f"distortion model {cal.distortion}")
-    for r in outliers:
-        print(f"  left out {Path(r.left).name} / {Path(r.right).name}: {r.reason}")
-    if cal.corners_dropped:
-        print(f"  left out {cal.corners_dropped} single misplaced corners")
-    sq_rel = cal.square_size_measured_m / board.square_size_m - 1
-    print(f"RMS left {cal.rms_left_px:.3f} px, right {cal.rms_right_px:.3f} px, stereo {cal.rms_stereo_px:.3f} px; "
-          f"epipolar {cal.epipolar_rms_px:.3f} px")
-    print(f"baseline {cal.rig.baseline_m * 1000:.2f} mm; square size measured {cal.square_size_measured_m * 1000:.3f} mm "
-          f"(given {board.square_size_m * 1000:.3f} mm, {100 * sq_rel:+.2f} %)")
-    print(f"verdict: {cal.verdict}")
-    for r in cal.reasons:
-        print(f"  - {r}")
+    _print_result(cal, board)
 
     out = Path(args.output)
     save_calibrated_rig(cal, out)
     print(f"wrote {out}")
     report_dir = Path(args.report_dir) if args.report_dir else out.parent / f"{out.stem}_report"
     inputs = {"left": args.left, "right": args.right, "sbs": bool(args.sbs), "distortion": args.distortion,
-              "keep_all": bool(args.keep_all), "unreadable": unreadable}
+              "keep_all": bool(args.keep_all), "refinement": args.refinement,
+              "depth_target_pct": args.depth_target_pct, "unreadable": unreadable}
     example = None
     if not args.no_figures and cal.views:
         # the pair with the median error, rectified, for checking rows by eye
@@ -193,8 +221,12 @@ def run(args) -> int:
             example = (load_l(src_l[k]), load_r(src_r[k]))
         except StereolocError:
             example = None
-    written = write_calibration_report(cal, report_dir, unpaired=unpaired, inputs=inputs,
-                                       figures=not args.no_figures, example_pair=example)
+    figures = None
+    if not args.no_figures:
+        from ..plots.calibration import calibration_figures
+
+        figures = calibration_figures(cal, example)
+    written = write_calibration_report(cal, report_dir, unpaired=unpaired, inputs=inputs, figures=figures)
     n_png = sum(1 for w in written if w.suffix == ".png")
     print(f"wrote {report_dir}/ (report.md, report.json" + (f", {n_png} figures)" if n_png else ")"))
     return 0

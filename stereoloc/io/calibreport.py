@@ -6,19 +6,21 @@
 plus per-view figures, parameter standard deviations, coverage, the distortion-model
 comparison and the verdict with its reasons. Every file is written atomically; JSON never
 holds NaN (null instead).
+
+Figures are drawn by :func:`stereoloc.plots.calibration.calibration_figures` and handed in;
+this module writes them (io never imports plots).
 """
 from __future__ import annotations
 
 import math
 import os
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
-
-from .atomic import write_text_atomic
+from .atomic import atomic_path, write_text_atomic
 from .jsonio import write_json
 
-__all__ = ["report_dict", "write_calibration_report", "save_calibrated_rig", "REPORT_FILES"]
+__all__ = ["report_dict", "write_calibration_report", "write_figure", "save_calibrated_rig", "REPORT_FILES"]
 
 REPORT_FILES = ("report.md", "report.json", "view_errors.png", "coverage.png", "view_spread.png",
                 "rectified_example.png")
@@ -75,6 +77,14 @@ def report_dict(cal, *, unpaired: Sequence[str] = (), inputs: dict[str, Any] | N
         "rotation_deg": rig.rotation_angle_deg,
         "t_right_left_m": rig.t_right_left_m.tolist(),
         "param_std": dict(cal.param_std),
+        "param_std_solver": dict(cal.param_std_solver),
+        "param_std_jackknife": {k: v for k, v in cal.param_std_jackknife.items() if k != "depth_rel"},
+        "param_std_model": dict(cal.param_std_model),
+        "depth_std_pct": _f(cal.depth_std_pct),
+        "depth_check_m": cal.depth_check_m,
+        "depth_target_pct": _f(cal.depth_target_pct),
+        "corner_refinement": cal.refinement,
+        "refinement_heldout_rms_px": {k: _f(v) for k, v in cal.refinement_scores.items()},
         "views": [{"left": v.left, "right": v.right, "n_corners": v.n_corners, "rms_left_px": v.rms_left_px,
                    "rms_right_px": v.rms_right_px, "epipolar_rms_px": v.epipolar_rms_px,
                    "square_size_m": v.square_size_m, "distance_m": v.distance_m} for v in cal.views],
@@ -123,7 +133,13 @@ def _markdown(cal, d: dict[str, Any], figures: Sequence[str]) -> str:
              f"{cal.board.square_size_m * 1000:.3f} mm, {100 * sq_rel:+.2f} %)",
              "board size triangulated back with the calibrated rig"),
             ("baseline", f"{rig.baseline_m * 1000:.2f} mm (std {_std(cal, 'baseline_m', '.2e')} m)", ""),
-            ("rotation between cameras", f"{rig.rotation_angle_deg:.3f} deg", ""),
+            ("rotation between cameras", f"{rig.rotation_angle_deg:.3f} deg (std {_std(cal, 'rotation_deg', '.3f')} deg)",
+             ""),
+            (f"depth error at {cal.depth_check_m:g} m", f"{cal.depth_std_pct:.2f} % (1 sigma; needed "
+             f"{cal.depth_target_pct:g} % at 3 sigma)",
+             "what the calibration's own uncertainty does to every measured distance"),
+            ("corner refinement", cal.refinement,
+             "chosen by held-out reprojection error on these views" if cal.refinement_scores else ""),
             ("views used / rejected", f"{len(cal.views)} / {len(cal.rejected)}", ""),
             ("single corners left out", str(cal.corners_dropped),
              "corners the detector misplaced (residual > 6 robust sigmas and > 1 px)"),
@@ -132,7 +148,7 @@ def _markdown(cal, d: dict[str, Any], figures: Sequence[str]) -> str:
             ("board", cal.board.describe(), ""),
         ]),
         "",
-        "## Intrinsics (standard deviations from the mono solve)",
+        "## Intrinsics (± one standard deviation: the larger of the solver's and a jackknife over views, with the lens-model term)",
         "",
     ]
     rows = []
@@ -148,6 +164,11 @@ def _markdown(cal, d: dict[str, Any], figures: Sequence[str]) -> str:
                             [(k, "not used (failed, or folds back beyond the image)" if not math.isfinite(v) else f"{v:.4f}",
                               "yes" if k == cal.distortion else "")
                              for k, v in cal.model_selection.items()]), ""]
+    if cal.refinement_scores:
+        lines += ["## Corner refinement (held-out reprojection RMS, K-fold over views)", "",
+                  _md_table(("method", "held-out RMS [px]", "chosen"),
+                            [(k, "failed" if not math.isfinite(v) else f"{v:.4f}", "yes" if k == cal.refinement else "")
+                             for k, v in cal.refinement_scores.items()]), ""]
     lines += ["## Per-pair errors", "",
               _md_table(("left", "right", "corners", "RMS left [px]", "RMS right [px]", "epipolar [px]",
                          "square [mm]", "distance [m]"),
@@ -175,30 +196,32 @@ def _markdown(cal, d: dict[str, Any], figures: Sequence[str]) -> str:
     return "\n".join(lines)
 
 
-def write_calibration_report(cal, report_dir: str | os.PathLike, *, unpaired: Sequence[str] = (),
-                             inputs: dict[str, Any] | None = None, figures: bool = True,
-                             example_pair=None) -> list[Path]:
-    """Write report.json, report.md and (``figures``) the PNG plots into ``report_dir``.
+def write_figure(path: str | os.PathLike, figure) -> Path:
+    """Write one figure atomically as PNG: a matplotlib Figure, or an image array (BGR uint8)."""
+    path = Path(path)
+    if hasattr(figure, "savefig"):
+        with atomic_path(path) as tmp:
+            figure.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
+        return path
+    from .images import write_image
 
-    ``example_pair`` ``(left, right)`` images (original): written rectified with horizontal
-    lines as ``rectified_example.png``. Returns the paths written.
+    return write_image(path, figure)
+
+
+def write_calibration_report(cal, report_dir: str | os.PathLike, *, unpaired: Sequence[str] = (),
+                             inputs: dict[str, Any] | None = None,
+                             figures: Mapping[str, Any] | None = None) -> list[Path]:
+    """Write report.json, report.md and the given figures into ``report_dir``.
+
+    ``figures`` maps file names to figures (see :func:`write_figure`), as
+    :func:`stereoloc.plots.calibration.calibration_figures` draws them; ``None`` or empty
+    (or ``False``) writes none. Returns the paths written.
     """
     out = Path(report_dir)
     out.mkdir(parents=True, exist_ok=True)
     d = report_dict(cal, unpaired=unpaired, inputs=inputs)
-    written = []
-    figs = []
-    if figures:
-        from ..plots.calibration import plot_coverage, plot_view_errors, plot_view_spread
-
-        figs = [plot_view_errors(cal, out / "view_errors.png"), plot_coverage(cal, out / "coverage.png"),
-                plot_view_spread(cal, out / "view_spread.png")]
-        if example_pair is not None:
-            from ..plots.calibration import plot_rectified_pair
-
-            figs.append(plot_rectified_pair(cal.rig, example_pair[0], example_pair[1],
-                                            out / "rectified_example.png"))
-    written.append(write_json(out / "report.json", d))
+    figs = [write_figure(out / name, f) for name, f in dict(figures or {}).items()]
+    written = [write_json(out / "report.json", d)]
     written.append(write_text_atomic(out / "report.md", _markdown(cal, d, [str(f) for f in figs])))
     return written + figs
 
