@@ -9,7 +9,8 @@ from ..errors import ValidationError
 from .orchard import RenderedPair, render_pair
 from .scenes import CameraPose, Scene
 
-__all__ = ["FramePose", "RenderedSequence", "render_sequence", "sequence_poses"]
+__all__ = ["FramePose", "RenderedSequence", "render_sequence", "sequence_poses", "DRIVES", "TreeTruth",
+           "PoseTruth", "drive_poses", "render_drive", "true_map", "true_trajectory"]
 
 
 @dataclass(frozen=True)
@@ -79,3 +80,110 @@ def render_sequence(rig, scene: Scene, *, speed_mps: float = 1.0, fps: float = 5
         if progress is not None:
             progress(fp.frame + 1, len(poses))
     return RenderedSequence(pairs, poses)
+
+
+# -- drives for the map (issue 15): steps in metres, sway in metres/degrees, the true map ----------
+@dataclass(frozen=True)
+class TreeTruth:
+    """One true tree in the map frame M (the ground frame G of the drive's first pair):
+    ``x_m, z_m`` the trunk axis on the ground, ``diameter_m`` the trunk's diameter."""
+
+    tree_id: int
+    row: str
+    x_m: float
+    z_m: float
+    diameter_m: float
+
+
+@dataclass(frozen=True)
+class PoseTruth:
+    """The true pose of one pair in M: the left camera's foot point ``x_m, z_m`` and
+    ``heading_deg`` relative to the first pair's (> 0 turned right)."""
+
+    frame: int
+    x_m: float
+    z_m: float
+    heading_deg: float
+
+
+#: The two drives of issue 15's "Done when" (mount heights/angles of the left camera, light).
+DRIVES = {
+    "level": dict(height_m=1.0, pitch_deg=0.0, roll_deg=0.0, light="moderate"),
+    "pitched-low-light": dict(height_m=1.2, pitch_deg=4.0, roll_deg=1.5, light="low"),
+}
+
+
+def drive_poses(start_pose: CameraPose, *, n_pairs: int, step_m: tuple[float, float] = (0.30, 0.35),
+                sway_offset_m: float = 0.12, sway_yaw_deg: float = 3.0, period_m: tuple[float, float] = (4.0, 12.0),
+                fps: float = 5.0, seed: int = 0) -> list[FramePose]:
+    """Poses of a rig driving down the alley, one pair every ``step_m`` (uniform in the range,
+    seeded) metres along the rows, swaying across the alley by at most ``sway_offset_m`` and in
+    yaw by at most ``sway_yaw_deg`` (each a sum of two sinusoids of the distance driven, periods
+    in ``period_m``, random phases). Height, pitch and roll stay those of ``start_pose`` (the
+    mount is rigid). ``time_s`` is ``frame / fps``."""
+    if isinstance(n_pairs, bool) or not float(n_pairs).is_integer() or not 1 <= int(n_pairs) <= 100000:
+        raise ValidationError(f"must be a positive integer, got {n_pairs!r}", field="n_pairs")
+    lo, hi = (float(v) for v in step_m)
+    if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 <= lo <= hi <= 20.0):
+        raise ValidationError(f"must be 0 <= MIN <= MAX <= 20, got {step_m!r}", field="step_m")
+    for name, v, vmax in (("sway_offset_m", sway_offset_m, 5.0), ("sway_yaw_deg", sway_yaw_deg, 30.0),
+                          ("fps", fps, 240.0)):
+        if not (np.isfinite(v) and 0.0 <= v <= vmax):
+            raise ValidationError(f"must be in [0, {vmax:g}], got {v!r}", field=name)
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xD21E]))
+    periods = rng.uniform(*period_m, (2, 2))
+    phases = rng.uniform(0, 2 * np.pi, (2, 2))
+    steps = rng.uniform(lo, hi, int(n_pairs))
+
+    def sway(k, s, amp):
+        return amp * 0.5 * float(np.sum(np.sin(2 * np.pi * s / periods[k] + phases[k])))
+
+    out, s = [], 0.0
+    for f in range(int(n_pairs)):
+        pose = start_pose.replace(yaw_deg=start_pose.yaw_deg + sway(0, s, sway_yaw_deg),
+                                  offset_m=start_pose.offset_m + sway(1, s, sway_offset_m),
+                                  forward_m=start_pose.forward_m + s)
+        out.append(FramePose(f, f / fps if fps > 0 else 0.0, pose))
+        s += float(steps[f])
+    return out
+
+
+def render_drive(rig, scene: Scene, poses, *, seed: int = 0, progress=None, **render_kw) -> RenderedSequence:
+    """Render one pair per pose of :func:`drive_poses` (sensor noise seeded ``seed + frame``)."""
+    pairs: list[RenderedPair] = []
+    for fp in poses:
+        pairs.append(render_pair(rig, scene, fp.pose, seed=int(seed) + fp.frame, **render_kw))
+        if progress is not None:
+            progress(fp.frame + 1, len(poses))
+    return RenderedSequence(pairs, poses)
+
+
+def _T_map_alley(first: CameraPose) -> np.ndarray:
+    from ..frames import invert_T
+
+    return invert_T(first.T_alley_ground())
+
+
+def true_map(scene: Scene, first: CameraPose) -> tuple[TreeTruth, ...]:
+    """Every trunk of ``scene`` in the map frame M = the ground frame G of ``first``."""
+    from ..frames import transform_points
+
+    if not scene.trunks:
+        return ()
+    p_A = np.array([[t.x_m, 0.0, t.z_m] for t in scene.trunks])
+    p_M = transform_points(_T_map_alley(first), p_A)
+    return tuple(TreeTruth(int(t.id), t.row, float(p[0]), float(p[2]), 2.0 * float(t.radius_m))
+                 for t, p in zip(scene.trunks, p_M))
+
+
+def true_trajectory(poses) -> tuple[PoseTruth, ...]:
+    """The foot point and heading of each :class:`FramePose` in M (the first pose's G)."""
+    if not poses:
+        return ()
+    T_M_A = _T_map_alley(poses[0].pose)
+    out = []
+    for fp in poses:
+        T = T_M_A @ fp.pose.T_alley_ground()
+        out.append(PoseTruth(int(fp.frame), float(T[0, 3]), float(T[2, 3]),
+                             float(fp.pose.yaw_deg - poses[0].pose.yaw_deg)))
+    return tuple(out)

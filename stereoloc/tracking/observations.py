@@ -1,0 +1,114 @@
+"""One pair's trunk observations for tracking and mapping: the trunk axes in that pair's
+ground frame G with a full 2x2 covariance, and the trunk diameters with their σ.
+
+``TrunkFix`` carries ``sigma_x_m, sigma_z_m`` and ``sigma_distance_m`` but no correlation. A
+stereo fix's error is an ellipse along the ray from the camera's foot point (range from the
+disparity) and across it (the bottom-midpoint's column): Σ = R diag(σ_r², σ_t²) Rᵀ with R the
+ray's direction. ``σ_x² + σ_z² = σ_r² + σ_t²`` gives σ_t from the three σ of the fix. The axis
+is the contact pushed back by the radius along the ray, so half the diameter's σ adds to σ_r.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["PairObservations", "observations_from_fixes", "DIAMETER_SIGMA_REL"]
+
+#: Relative σ of a box-width diameter beyond the box-edge noise (silhouette vs. the cylinder,
+#: bark texture): a model term, kept explicit.
+DIAMETER_SIGMA_REL = 0.05
+
+
+def _ro(a, dtype=float):
+    a = np.array(a, dtype=dtype)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class PairObservations:
+    """The usable trunk observations of one pair.
+
+    pair : int
+        Index of the pair in the drive.
+    image : str
+        The pair's name (locate's ``image`` column).
+    fix_index : (K,) int
+        Index of each observation in the pair's list of fixes.
+    xz_m : (K, 2) float
+        Trunk axis ``(x_m, z_m)`` on the ground, this pair's G.
+    cov_m2 : (K, 2, 2) float
+        Covariance of ``xz_m`` (m²).
+    range_m, bearing_rad : (K,) float
+        Polar form of ``xz_m`` from G's origin; bearing ``atan2(x, z)`` (> 0 to the right).
+    sigma_range_m, sigma_tangent_m : (K,) float
+        σ along and across the ray.
+    diameter_m, sigma_diameter_m : (K,) float
+    """
+
+    pair: int
+    image: str
+    fix_index: np.ndarray
+    xz_m: np.ndarray
+    cov_m2: np.ndarray
+    range_m: np.ndarray
+    bearing_rad: np.ndarray
+    sigma_range_m: np.ndarray
+    sigma_tangent_m: np.ndarray
+    diameter_m: np.ndarray
+    sigma_diameter_m: np.ndarray
+
+    def __len__(self) -> int:
+        return int(len(self.fix_index))
+
+
+def observations_from_fixes(pair: int, image: str, fixes, *, focal_px: float, box_sigma_px: float = 0.5,
+                            sigma_floor_m: float = 0.002, use_truncated: bool = False) -> PairObservations:
+    """The ``ok`` fixes of one pair with a finite axis as observations.
+
+    A ``truncated`` box (touching the image border) is left out unless ``use_truncated``: its
+    bottom-midpoint is not the trunk's middle, so its position is biased by an unknown amount.
+
+    Parameters
+    ----------
+    fixes : sequence of TrunkFix
+        One pair's fixes, in locate's order.
+    focal_px : float
+        Rectified focal length, for the box-width part of the diameter's σ.
+    box_sigma_px : float
+        σ of one box edge (as in LocateOptions).
+    sigma_floor_m : float
+        Lower bound of σ_r and σ_t (numerical safety for the information matrices).
+    """
+    rows = []
+    for k, f in enumerate(fixes):
+        if f.status != "ok" or ("truncated" in f.flag_set and not use_truncated):
+            continue
+        vals = (f.axis_x_m, f.axis_z_m, f.sigma_x_m, f.sigma_z_m, f.sigma_distance_m)
+        if not all(math.isfinite(v) for v in vals):
+            continue
+        rows.append((k, *vals, f.diameter_m, f.distance_m))
+    n = len(rows)
+    a = np.array(rows, dtype=float).reshape(n, 8)
+    k, ax, az, sx, sz, sd, diam, dist = a.T
+    rng_m = np.hypot(ax, az)
+    bearing = np.arctan2(ax, az)
+    # diameter: two box edges at the trunk's distance, plus the relative model term and the
+    # range's share (D ∝ 1/Z at a fixed pixel width)
+    with np.errstate(invalid="ignore"):
+        s_diam = np.sqrt((math.sqrt(2.0) * box_sigma_px * dist / float(focal_px)) ** 2
+                         + (DIAMETER_SIGMA_REL * diam) ** 2 + (diam * sd / np.maximum(dist, 1e-6)) ** 2)
+    s_r = np.sqrt(sd ** 2 + np.where(np.isfinite(s_diam), s_diam / 2.0, 0.0) ** 2)
+    s_t = np.sqrt(np.clip(sx ** 2 + sz ** 2 - sd ** 2, 0.0, None))
+    s_r, s_t = np.maximum(s_r, sigma_floor_m), np.maximum(s_t, sigma_floor_m)
+    # ray direction in (x, z): (sin b, cos b); across: (cos b, -sin b)
+    e_r = np.stack([np.sin(bearing), np.cos(bearing)], axis=1)
+    e_t = np.stack([np.cos(bearing), -np.sin(bearing)], axis=1)
+    cov = (s_r[:, None, None] ** 2 * e_r[:, :, None] * e_r[:, None, :]
+           + s_t[:, None, None] ** 2 * e_t[:, :, None] * e_t[:, None, :])
+    return PairObservations(pair=int(pair), image=str(image), fix_index=_ro(k, int), xz_m=_ro(np.stack([ax, az], 1)),
+                            cov_m2=_ro(cov), range_m=_ro(rng_m), bearing_rad=_ro(bearing),
+                            sigma_range_m=_ro(s_r), sigma_tangent_m=_ro(s_t), diameter_m=_ro(diam),
+                            sigma_diameter_m=_ro(s_diam))
