@@ -1,0 +1,178 @@
+"""The map's factor graph (GTSAM): poses ``X(i)`` (``Pose2``) of the pairs and landmarks
+``L(j)`` (``Point2``) of the trees.
+
+Frames: GTSAM's ``Pose2(x, y, θ)`` is built on ``(x_m, z_m)`` of the ground frame with
+``θ = -heading`` (heading > 0 turned right, docs/conventions.md), so a pair's ``(x, z)`` maps
+into M by ``Pose2.transformFrom`` exactly as :func:`stereoloc.tracking.motion.map_from_local`.
+
+Factors, one small named kind each:
+
+- ``PriorFactorPose2`` on ``X(0)``: M is the first pair's ground frame (σ 1e-6).
+- ``BearingRangeFactor2D`` per observation: the trunk axis seen from the pair's foot point, its
+  bearing σ = σ_t / range and range σ = σ_r from the observation's covariance (the ray model of
+  :mod:`stereoloc.tracking.observations`), inflated for the correlation of a tree's repeated
+  observations (``obs_correlation``), under a robust kernel (Huber by default).
+- ``BetweenFactorPose2`` for the given odometry (``odometry_sigma_*``), else a weak motion prior
+  (the tracker's motion, σ ``weak_sigma_*``) that only keeps a pair seeing fewer than two trees
+  determined.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ValidationError
+
+__all__ = ["GraphOptions", "MapProblem", "build_graph", "pose2_from_pose", "pose_from_pose2"]
+
+
+@dataclass(frozen=True)
+class GraphOptions:
+    """Noise and robustness of :func:`build_graph`.
+
+    - ``robust``: ``"huber"``, ``"cauchy"`` or ``"none"``; ``robust_k`` its threshold in σ.
+    - ``obs_correlation``: ρ of the errors of one tree's observations from different pairs (same
+      bark, same silhouette, similar view): each observation's σ is scaled by
+      ``sqrt(1 + ρ (n - 1))`` for a tree seen ``n`` times, so the fused σ is that of the mean of
+      ``n`` equicorrelated measurements.
+    - ``odometry_sigma_m``, ``odometry_sigma_rel``, ``odometry_sigma_deg``: the given odometry's
+      σ per step: ``sigma_m + sigma_rel * step`` on each of x and z, and on the heading.
+    - ``weak_sigma_m``, ``weak_sigma_deg``: the weak motion prior without odometry.
+    """
+
+    robust: str = "huber"
+    robust_k: float = 2.0
+    obs_correlation: float = 0.0
+    odometry_sigma_m: float = 0.01
+    odometry_sigma_rel: float = 0.02
+    odometry_sigma_deg: float = 0.5
+    weak_sigma_m: float = 0.5
+    weak_sigma_deg: float = 10.0
+
+    def __post_init__(self):
+        if self.robust not in ("huber", "cauchy", "none"):
+            raise ValidationError(f"must be huber, cauchy or none, got {self.robust!r}", field="robust")
+        if not 0.0 <= self.obs_correlation < 1.0:
+            raise ValidationError(f"must be in [0, 1), got {self.obs_correlation!r}", field="obs_correlation")
+
+
+@dataclass(frozen=True, eq=False)
+class MapProblem:
+    """The graph, split per pair in time order so iSAM2 can take it pair by pair.
+
+    factors : tuple of gtsam.NonlinearFactorGraph, the new factors of each pair
+    values : tuple of gtsam.Values, the new variables of each pair with their initial values
+    pose_keys : (N,) int, ``X(i)`` of every pair (a failed pair has no pose: key 0)
+    tree_keys : (T,) int, ``L(j)``
+    obs_pair, obs_index, obs_tree : (O,) int, every observation in the graph: its pair, its index
+        in that pair's observations, its tree
+    """
+
+    factors: tuple
+    values: tuple
+    pose_keys: np.ndarray
+    tree_keys: np.ndarray
+    obs_pair: np.ndarray
+    obs_index: np.ndarray
+    obs_tree: np.ndarray
+    n_trees: int
+
+
+def pose2_from_pose(pose):
+    import gtsam
+
+    return gtsam.Pose2(float(pose[0]), float(pose[1]), -float(pose[2]))
+
+
+def pose_from_pose2(p) -> np.ndarray:
+    return np.array([p.x(), p.y(), -p.theta()])
+
+
+def _robust(base, opts: GraphOptions):
+    import gtsam
+
+    if opts.robust == "none":
+        return base
+    est = gtsam.noiseModel.mEstimator
+    kernel = est.Huber.Create(opts.robust_k) if opts.robust == "huber" else est.Cauchy.Create(opts.robust_k)
+    return gtsam.noiseModel.Robust.Create(kernel, base)
+
+
+def build_graph(pairs, tracks, *, odometry=None, options: GraphOptions | None = None) -> MapProblem:
+    """The factor graph of a drive.
+
+    Parameters
+    ----------
+    pairs : sequence of PairObservations or None (failed pair)
+    tracks : Tracks
+        The tracker's association (``tree_of``) and initial poses; a tree's initial position is
+        its first observation mapped through that pair's initial pose.
+    odometry : sequence of (3,) or None, optional
+        Per pair the relative motion from the previous pair (see :func:`stereoloc.tracking.track`).
+    """
+    import gtsam
+    from gtsam.symbol_shorthand import L, X
+
+    from ..tracking.motion import map_from_local, relative
+
+    opts = options or GraphOptions()
+    n = len(pairs)
+    n_obs_tree = np.zeros(tracks.n_trees, int)
+    for i, obs in enumerate(pairs):
+        if obs is not None and len(obs):
+            np.add.at(n_obs_tree, tracks.tree_of[i][tracks.tree_of[i] >= 0], 1)
+    inflate = np.sqrt(1.0 + opts.obs_correlation * np.maximum(n_obs_tree - 1, 0))
+    prior = gtsam.noiseModel.Diagonal.Sigmas(np.full(3, 1e-6))
+    weak = gtsam.noiseModel.Diagonal.Sigmas(np.array([opts.weak_sigma_m, opts.weak_sigma_m,
+                                                      np.radians(opts.weak_sigma_deg)]))
+    factors, values = [], []
+    pose_keys = np.zeros(n, np.int64)
+    tree_seen = np.zeros(tracks.n_trees, bool)
+    o_pair, o_idx, o_tree = [], [], []
+    prev = None
+    for i, obs in enumerate(pairs):
+        g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        if obs is None:
+            factors.append(g)
+            values.append(v)
+            continue
+        key = X(i)
+        pose_keys[i] = key
+        v.insert(key, pose2_from_pose(tracks.poses[i]))
+        if prev is None:
+            g.add(gtsam.PriorFactorPose2(key, gtsam.Pose2(), prior))
+        else:
+            odo = odometry[i] if odometry is not None and odometry[prev] is not None and i - prev == 1 else None
+            if odometry is not None and odo is not None:
+                step = float(np.hypot(odo[0], odo[1]))
+                s = opts.odometry_sigma_m + opts.odometry_sigma_rel * step
+                noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([s, s, np.radians(opts.odometry_sigma_deg)]))
+                g.add(gtsam.BetweenFactorPose2(X(prev), key, pose2_from_pose(odo), noise))
+            else:
+                rel = relative(tracks.poses[prev], tracks.poses[i])
+                g.add(gtsam.BetweenFactorPose2(X(prev), key, pose2_from_pose(rel), weak))
+        prev = i
+        ids = tracks.tree_of[i]
+        for k in range(len(obs)):
+            j = int(ids[k])
+            if j < 0:
+                continue
+            if not tree_seen[j]:
+                p = map_from_local(tracks.poses[i], obs.xz_m[k])[0]
+                v.insert(L(j), np.array(p, float))
+                tree_seen[j] = True
+            x, z = obs.xz_m[k]
+            r = float(np.hypot(x, z))
+            sig = np.array([obs.sigma_tangent_m[k] / r, obs.sigma_range_m[k]]) * inflate[j]
+            noise = _robust(gtsam.noiseModel.Diagonal.Sigmas(sig), opts)
+            g.add(gtsam.BearingRangeFactor2D(key, L(j), gtsam.Rot2(float(np.arctan2(z, x))), r, noise))
+            o_pair.append(i)
+            o_idx.append(k)
+            o_tree.append(j)
+        factors.append(g)
+        values.append(v)
+    return MapProblem(factors=tuple(factors), values=tuple(values), pose_keys=pose_keys,
+                      tree_keys=np.array([L(j) for j in range(tracks.n_trees)], np.int64),
+                      obs_pair=np.array(o_pair, int), obs_index=np.array(o_idx, int),
+                      obs_tree=np.array(o_tree, int), n_trees=int(tracks.n_trees))

@@ -1,0 +1,102 @@
+"""Solving the map's factor graph and reading the estimate with its marginal covariances.
+
+:func:`solve` feeds the graph to iSAM2 pair by pair (the incremental solver: each update
+touches the recent part of the Bayes tree, so a drive's cost grows about linearly with its
+length) or, with ``method="lm"``, optimises it in one batch with Levenberg-Marquardt (the
+reference). :func:`read_estimate` asks for every marginal covariance explicitly.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ValidationError
+from .graph import MapProblem, pose_from_pose2
+
+__all__ = ["Solution", "MapEstimate", "solve", "read_estimate"]
+
+
+@dataclass(frozen=True, eq=False)
+class Solution:
+    """``values``: the optimised gtsam.Values; ``marginals``: an object with
+    ``marginalCovariance(key)`` (the iSAM2 instance or gtsam.Marginals); ``method``."""
+
+    values: object
+    marginals: object
+    method: str
+
+
+@dataclass(frozen=True, eq=False)
+class MapEstimate:
+    """The estimate in M.
+
+    poses : (N, 3) float, ``(x_m, z_m, heading_rad)``; NaN for a pair without a pose
+    pose_cov : (N, 3, 3) float, covariance of ``(x_m, z_m, heading_rad)`` in M
+    tree_xz : (T, 2) float, tree axes in M (NaN for a tree without a landmark)
+    tree_cov : (T, 2, 2) float
+    """
+
+    poses: np.ndarray
+    pose_cov: np.ndarray
+    tree_xz: np.ndarray
+    tree_cov: np.ndarray
+
+
+def solve(problem: MapProblem, *, method: str = "isam2", extra_updates: int = 2) -> Solution:
+    """Optimise ``problem``; ``extra_updates`` empty iSAM2 updates at the end let the last
+    relinearisations settle."""
+    import gtsam
+
+    if method == "isam2":
+        params = gtsam.ISAM2Params()
+        params.setRelinearizeThreshold(0.01)
+        params.relinearizeSkip = 1
+        isam = gtsam.ISAM2(params)
+        for g, v in zip(problem.factors, problem.values):
+            if g.size() or v.size():
+                isam.update(g, v)
+        for _ in range(extra_updates):
+            isam.update()
+        return Solution(isam.calculateEstimate(), isam, "isam2")
+    if method == "lm":
+        graph, init = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        for g, v in zip(problem.factors, problem.values):
+            graph.push_back(g)
+            init.insert(v)
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(100)
+        values = gtsam.LevenbergMarquardtOptimizer(graph, init, params).optimize()
+        return Solution(values, gtsam.Marginals(graph, values), "lm")
+    raise ValidationError(f"must be isam2 or lm, got {method!r}", field="method")
+
+
+def read_estimate(problem: MapProblem, solution: Solution, *, covariances: bool = True) -> MapEstimate:
+    """Poses and trees in M with their marginal covariances (NaN where absent)."""
+    vals, marg = solution.values, solution.marginals
+    n, t = len(problem.pose_keys), problem.n_trees
+    poses = np.full((n, 3), np.nan)
+    pose_cov = np.full((n, 3, 3), np.nan)
+    for i, key in enumerate(problem.pose_keys):
+        key = int(key)
+        if key == 0 or not vals.exists(key):
+            continue
+        p = vals.atPose2(key)
+        poses[i] = pose_from_pose2(p)
+        if covariances:
+            c = np.asarray(marg.marginalCovariance(key))     # body frame (x, y, θ) of the pose
+            R = np.array([[np.cos(p.theta()), -np.sin(p.theta())], [np.sin(p.theta()), np.cos(p.theta())]])
+            J = np.eye(3)
+            J[:2, :2] = R
+            J[2, 2] = -1.0                                    # heading = -θ
+            pose_cov[i] = J @ c @ J.T
+    tree_xz = np.full((t, 2), np.nan)
+    tree_cov = np.full((t, 2, 2), np.nan)
+    for j, key in enumerate(problem.tree_keys):
+        key = int(key)
+        if not vals.exists(key):
+            continue
+        tree_xz[j] = np.asarray(vals.atPoint2(key))
+        if covariances:
+            tree_cov[j] = np.asarray(marg.marginalCovariance(key))
+    return MapEstimate(poses, pose_cov, tree_xz, tree_cov)
