@@ -19,7 +19,7 @@ import sys
 
 #: Subcommands in the order the data flows; a module that does not exist yet is skipped.
 COMMANDS = ("rig", "board", "sim", "calibrate", "locate", "detect", "evaldet", "report",
-            "navline", "demo")
+            "navline", "map", "demo")
 
 
 def _modules():

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from .boardopts import add_board_arguments
 
@@ -12,7 +13,9 @@ Render stereo images with a known rig by ray casting every pixel of the distorte
   calib     chessboard / ChArUco views and their true corners, the true rig
   orchard   one pair in an orchard alley: truth.csv (every trunk), VOC/YOLO boxes of the
             trunks a person would label, the left depth map, the rig with its mount
-  sequence  the rig driving down the alley: one orchard folder per frame and poses.csv
+  sequence  the rig driving down the alley: one orchard folder per frame, poses.csv, the flat
+            pairs/ and boxes/ folders for 'stereoloc map', and the true map trees_truth.csv and
+            trajectory_truth.csv in the map frame M (the first pair's ground frame)
 The same --seed gives byte-identical output. See docs/simulator.md.
 """
 
@@ -22,6 +25,7 @@ Examples:
   stereoloc sim orchard --rig example --seed 3 --pitch-deg 5 --light strong -o sim-orchard
   stereoloc sim orchard --rig cheap --seed 1 --plant-spacing-m 1.2:1.5 --radius-m 0.04:0.08 -o cheap
   stereoloc sim sequence --rig example --seed 2 --speed-mps 1.2 --fps 4 --frames 8 -o sim-seq
+  stereoloc sim sequence --size 640x360 --frames 20 --step-m 0.30:0.35 -o drive   (a mapping drive)
 """
 
 DEFAULT_BOARD = "chess_10x7_25mm"
@@ -102,6 +106,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     s.add_argument("--fps", type=float, default=5.0, help="frame rate (default 5)")
     s.add_argument("--frames", type=int, default=10, metavar="N", help="number of frames (default 10)")
     s.add_argument("--no-sway", action="store_true", help="drive perfectly straight and level")
+    d = s.add_argument_group("mapping drive (instead of --speed-mps/--fps: one pair every STEP metres)")
+    d.add_argument("--step-m", metavar="MIN:MAX", default=None,
+                   help="distance between pairs, uniform in the range (e.g. 0.30:0.35)")
+    d.add_argument("--sway-offset-m", type=float, default=0.12, help="lateral sway amplitude (default 0.12)")
+    d.add_argument("--sway-yaw-deg", type=float, default=3.0, help="yaw sway amplitude (default 3)")
     return p
 
 
@@ -225,8 +234,10 @@ def _run_orchard(args) -> int:
 def _run_sequence(args) -> int:
     import sys
 
+    from ..io.mapfiles import write_trajectory_truth, write_trees_truth
     from ..io.simfiles import write_sequence
     from ..sim import render_sequence
+    from ..sim.sequence import drive_poses, render_drive, true_map, true_trajectory
 
     rig = _load_rig(args)
     scene, pose = _scene_and_pose(args, rig)
@@ -235,11 +246,53 @@ def _run_sequence(args) -> int:
         if sys.stderr.isatty():
             print(f"\rframe {i}/{n}", end="" if i < n else "\n", file=sys.stderr, flush=True)
 
-    seq = render_sequence(rig, scene, speed_mps=args.speed_mps, fps=args.fps, n_frames=args.frames,
-                          start_pose=pose, seed=args.seed, sway=not args.no_sway, light=args.light,
-                          progress=progress, **_render_kw(args))
+    if args.step_m:
+        from ..sim.scenes import parse_range
+
+        step = parse_range(args.step_m, field="--step-m")
+        sway = (0.0, 0.0) if args.no_sway else (args.sway_offset_m, args.sway_yaw_deg)
+        poses = drive_poses(pose, n_pairs=args.frames, step_m=step, sway_offset_m=sway[0], sway_yaw_deg=sway[1],
+                            fps=args.fps, seed=args.seed)
+        seq = render_drive(rig, scene, poses, seed=args.seed, light=args.light, progress=progress,
+                           **_render_kw(args))
+    else:
+        seq = render_sequence(rig, scene, speed_mps=args.speed_mps, fps=args.fps, n_frames=args.frames,
+                              start_pose=pose, seed=args.seed, sway=not args.no_sway, light=args.light,
+                              progress=progress, **_render_kw(args))
     write_sequence(seq, args.output)
+    names = _write_flat(seq, args.output)
+    write_trees_truth(Path(args.output) / "trees_truth.csv", true_map(scene, seq.poses[0].pose))
+    write_trajectory_truth(Path(args.output) / "trajectory_truth.csv", true_trajectory(seq.poses), names)
     n_lab = sum(len(p.labelled_truth()) for p in seq)
-    print(f"wrote {args.output}: {len(seq)} frames ({rig.image_size}) in frames/, poses.csv, rig.yaml "
-          f"({n_lab} labelled trunk views)")
+    print(f"wrote {args.output}: {len(seq)} frames ({rig.image_size}) in frames/ and pairs/ + boxes/, poses.csv, "
+          f"rig.yaml, trees_truth.csv ({len(scene.trunks)} trees), trajectory_truth.csv ({n_lab} labelled trunk views)")
     return 0
+
+
+def _write_flat(seq, outdir) -> list[str]:
+    """``pairs/NNNNNN_left.png`` / ``_right.png`` (hard links to the frames' images when the
+    file system allows) and ``boxes/NNNNNN_left.xml``: the layout ``stereoloc map`` reads."""
+    import os
+    import shutil
+
+    from ..io.boxes import write_voc
+
+    out = Path(outdir)
+    (out / "pairs").mkdir(parents=True, exist_ok=True)
+    width = max(4, len(str(len(seq))))
+    names = []
+    for fp, pair in zip(seq.poses, seq):
+        frame = out / "frames" / f"{fp.frame:0{width}d}"
+        stem = f"{fp.frame:06d}"
+        for side in ("left", "right"):
+            dst = out / "pairs" / f"{stem}_{side}.png"
+            if dst.exists():
+                dst.unlink()
+            try:
+                os.link(frame / f"{side}.png", dst)
+            except OSError:
+                shutil.copyfile(frame / f"{side}.png", dst)
+        write_voc(out / "boxes" / f"{stem}_left.xml", pair.labelled_boxes(), image_path=out / "pairs" / f"{stem}_left.png",
+                  image_size=pair.rig.image_size)
+        names.append(f"{stem}_left.png")
+    return names

@@ -25,11 +25,12 @@ class MapOptions:
     """Tuning of :func:`build_map`; ``method`` is ``isam2`` (default) or ``lm``."""
 
     track: TrackOptions = field(default_factory=TrackOptions)
-    graph: GraphOptions = field(default_factory=lambda: GraphOptions(obs_correlation=0.25))
+    graph: GraphOptions = field(default_factory=lambda: GraphOptions(obs_correlation=0.15))
     method: str = "isam2"
     min_pairs: int = 2
     merge_max_m: float = 0.3
     merge_chi2: float = 13.8
+    merge_floor_m: float = 0.05
     rows_ransac_m: float = 0.3
 
 
@@ -97,8 +98,12 @@ def fuse_diameters(tree_ids, diam, sigma, n_trees):
         return np.where(sw > 0, swd / sw, np.nan), np.where(sw > 0, 1.0 / np.sqrt(sw), np.nan)
 
 
-def merge_duplicates(tracks: Tracks, tree_xz, tree_cov, *, max_m: float, chi2: float) -> tuple[Tracks, int]:
-    """Merge trees that are one tree (close within their σ, never seen in the same pair)."""
+def merge_duplicates(tracks: Tracks, tree_xz, tree_cov, *, max_m: float, chi2: float,
+                     floor_m: float = 0.0) -> tuple[Tracks, int]:
+    """Merge trees that are one tree (close within their σ, never seen in the same pair).
+
+    ``floor_m``: isotropic σ added to the pair's covariance (a tree first seen far away and
+    tracked apart carries a bias its σ does not show)."""
     n = tracks.n_trees
     seen_with = [set() for _ in range(n)]
     for ids in tracks.tree_of:
@@ -128,7 +133,7 @@ def merge_duplicates(tracks: Tracks, tree_xz, tree_cov, *, max_m: float, chi2: f
             if ra == rb or rb in seen_with[ra] or ra in seen_with[rb]:
                 continue
             r = tree_xz[a] - tree_xz[b]
-            c = tree_cov[a] + tree_cov[b]
+            c = tree_cov[a] + tree_cov[b] + floor_m ** 2 * np.eye(2)
             if not np.all(np.isfinite(c)) or float(r @ np.linalg.solve(c, r)) > chi2:
                 continue
             parent[rb] = ra
@@ -157,7 +162,7 @@ def build_map(pairs, *, odometry=None, options: MapOptions | None = None) -> Tre
     tracks = track(pairs, odometry=odometry, options=opts.track)
     problem, est = _solve(pairs, tracks, odometry, opts)
     tracks2, merged = merge_duplicates(tracks, est.tree_xz, est.tree_cov, max_m=opts.merge_max_m,
-                                       chi2=opts.merge_chi2)
+                                       chi2=opts.merge_chi2, floor_m=opts.merge_floor_m)
     if merged:
         tracks = replace(tracks2, poses=np.where(np.isfinite(est.poses), est.poses, tracks.poses))
         problem, est = _solve(pairs, tracks, odometry, opts)
