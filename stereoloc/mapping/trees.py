@@ -28,7 +28,7 @@ class MapOptions:
     graph: GraphOptions = field(default_factory=lambda: GraphOptions(obs_correlation=0.15))
     method: str = "isam2"
     min_pairs: int = 2
-    merge_max_m: float = 0.3
+    merge_max_m: float = 1.0
     merge_chi2: float = 13.8
     merge_floor_m: float = 0.05
     rows_ransac_m: float = 0.3

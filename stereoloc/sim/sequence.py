@@ -10,7 +10,8 @@ from .orchard import RenderedPair, render_pair
 from .scenes import CameraPose, Scene
 
 __all__ = ["FramePose", "RenderedSequence", "render_sequence", "sequence_poses", "DRIVES", "TreeTruth",
-           "PoseTruth", "drive_poses", "render_drive", "true_map", "true_trajectory"]
+           "PoseTruth", "drive_poses", "render_drive", "true_map", "true_trajectory", "DriveScore",
+           "score_drive"]
 
 
 @dataclass(frozen=True)
@@ -187,3 +188,83 @@ def true_trajectory(poses) -> tuple[PoseTruth, ...]:
         out.append(PoseTruth(int(fp.frame), float(T[0, 3]), float(T[2, 3]),
                              float(fp.pose.yaw_deg - poses[0].pose.yaw_deg)))
     return tuple(out)
+
+
+# -- scoring a map against a simulated drive (issue 15's "Done when" figures) ----------------
+@dataclass(frozen=True)
+class DriveScore:
+    """How a map compares with its simulated drive's truth.
+
+    - ``n_target``: true trees boxed in ≥ 2 pairs within ``max_distance_m``; ``recall``: the
+      share of them with an ``ok`` map tree within ``match_m`` of the true axis (one-to-one);
+      ``rms_m``: RMS position error of those matches; ``z_rms``: RMS of error/σ over both axes.
+    - ``duplicates``: true trees with more than one ``ok`` map tree within ``match_m``;
+      ``false_trees``: ``ok`` map trees with no true tree within max(``match_m``, 3σ).
+    - ``end_error_rel``: end-of-drive position error / distance driven; ``end_heading_err_deg``.
+    - ``rows_true`` / ``rows_map``: per row, the true trees with ≥ 2 usable fixes, and the
+      ``ok`` map trees.
+    """
+
+    n_target: int
+    recall: float
+    rms_m: float
+    z_rms: float
+    duplicates: int
+    false_trees: int
+    n_ok: int
+    false_rate: float
+    end_error_rel: float
+    end_heading_err_deg: float
+    distance_m: float
+    rows_true: dict
+    rows_map: dict
+
+
+def score_drive(trees, trajectory, truth, traj_truth, seen, *, max_distance_m: float = 9.0,
+                match_m: float = 0.25) -> DriveScore:
+    """Score a map (MapTree / MapPose values) against the truth of :func:`true_map` and
+    :func:`true_trajectory`. ``seen``: per pair, ``(tree_id, distance_m, usable)`` of every boxed
+    trunk (``usable``: locate gave an ``ok``, untruncated fix)."""
+    from scipy.optimize import linear_sum_assignment
+
+    T = np.array([[t.x_m, t.z_m] for t in truth]).reshape(-1, 2)
+    row_of = {t.tree_id: t.row for t in truth}
+    index = {t.tree_id: k for k, t in enumerate(truth)}
+    near, usable = {}, {}
+    for pl in seen:
+        for tid, dist, use in pl:
+            if dist <= max_distance_m:
+                near[tid] = near.get(tid, 0) + 1
+            if use:
+                usable[tid] = usable.get(tid, 0) + 1
+    target = [index[t] for t, c in near.items() if c >= 2]
+    ok = [t for t in trees if t.status == "ok"]
+    M = np.array([[t.x_m, t.z_m] for t in ok]).reshape(-1, 2)
+    S = np.array([[t.sigma_x_m, t.sigma_z_m] for t in ok]).reshape(-1, 2)
+    D = np.linalg.norm(M[:, None] - T[None], axis=2) if len(M) else np.zeros((0, len(T)))
+    C = np.where(D < match_m, D, 1e6)
+    r, c = linear_sum_assignment(C) if len(M) else (np.zeros(0, int), np.zeros(0, int))
+    keep = C[r, c] < 1e6
+    match = dict(zip(c[keep].tolist(), r[keep].tolist()))
+    hit = [k for k in target if k in match]
+    err = np.array([M[match[k]] - T[k] for k in hit]).reshape(-1, 2)
+    z = np.array([(M[match[k]] - T[k]) / S[match[k]] for k in hit]).reshape(-1, 2)
+    dup = int(np.sum((D < match_m).sum(axis=0) > 1)) if len(M) else 0
+    false = int(sum(1 for m in range(len(M)) if not np.any(D[m] < max(match_m, 3 * float(S[m].max())))))
+    steps = [np.hypot(b.x_m - a.x_m, b.z_m - a.z_m) for a, b in zip(traj_truth[:-1], traj_truth[1:])]
+    dist = float(np.sum(steps))
+    end, tt = trajectory[-1], traj_truth[-1]
+    rows_true, rows_map = {}, {}
+    for tid, cnt in usable.items():
+        if cnt >= 2:
+            rows_true[row_of[tid]] = rows_true.get(row_of[tid], 0) + 1
+    for t in ok:
+        rows_map[t.row] = rows_map.get(t.row, 0) + 1
+    nan = float("nan")
+    return DriveScore(n_target=len(target), recall=len(hit) / len(target) if target else nan,
+                      rms_m=float(np.sqrt(np.mean(np.sum(err ** 2, axis=1)))) if len(err) else nan,
+                      z_rms=float(np.sqrt(np.mean(z ** 2))) if len(z) else nan, duplicates=dup,
+                      false_trees=false, n_ok=len(ok), false_rate=false / len(ok) if ok else nan,
+                      end_error_rel=float(np.hypot(end.x_m - tt.x_m, end.z_m - tt.z_m)) / dist if dist > 0 else nan,
+                      end_heading_err_deg=abs(float(end.heading_deg) - float(tt.heading_deg)), distance_m=dist,
+                      rows_true=rows_true, rows_map=rows_map)

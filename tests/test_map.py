@@ -1,0 +1,194 @@
+"""The map: the GTSAM graph against a batch reference and exact synthetic data, σ calibration
+by Monte Carlo, duplicate merging, rows; and (slow) the Done-when figures of issue 15 on
+simulated drives at 640x360, 20 pairs, on seeds the code was not tuned on (tuned on 1-3)."""
+import math
+from functools import lru_cache
+
+import numpy as np
+import pytest
+
+from stereoloc.mapping import (GraphOptions, MapOptions, build_graph, build_map, fit_rows, merge_duplicates,
+                               read_estimate, row_name, solve)
+from stereoloc.tracking import Tracks, local_from_map, track
+from stereoloc.tracking.observations import PairObservations
+
+TOL = dict(recall=0.95, match_m=0.25, rms_m=0.03, false_rate=0.02, end_rel=0.01, end_heading_deg=0.5,
+           z_rms=(0.7, 1.4))
+
+
+def _trees(n=14, spacing=3.0):
+    z = np.arange(n) * 1.6 + 2.0
+    return np.concatenate([np.column_stack([np.full(n, -spacing / 2), z]),
+                           np.column_stack([np.full(n, spacing / 2), z + 0.7])])
+
+
+def _poses(n=15):
+    return [np.array([0.05 * math.sin(i / 3), 0.32 * i, math.radians(2.0 * math.sin(i / 4))]) for i in range(n)]
+
+
+def _synthetic(rng=None, sigma_r=0.02, sigma_t=0.005):
+    """Observations of a synthetic drive; noise-free without ``rng``."""
+    trees, poses = _trees(), _poses()
+    pairs = []
+    for i, p in enumerate(poses):
+        loc = local_from_map(p, trees)
+        vis = np.nonzero((loc[:, 1] > 1.5) & (loc[:, 1] < 9.0))[0]
+        q = loc[vis]
+        r = np.linalg.norm(q, axis=1)
+        b = np.arctan2(q[:, 0], q[:, 1])
+        er = np.stack([np.sin(b), np.cos(b)], 1)
+        et = np.stack([np.cos(b), -np.sin(b)], 1)
+        if rng is not None:
+            q = q + er * rng.normal(0, sigma_r, (len(q), 1)) + et * rng.normal(0, sigma_t, (len(q), 1))
+        cov = sigma_r ** 2 * er[:, :, None] * er[:, None] + sigma_t ** 2 * et[:, :, None] * et[:, None]
+        n = len(vis)
+        pairs.append(PairObservations(i, f"{i:06d}", vis, q, cov, np.linalg.norm(q, axis=1),
+                                      np.arctan2(q[:, 0], q[:, 1]), np.full(n, sigma_r), np.full(n, sigma_t),
+                                      np.full(n, 0.2), np.full(n, 0.01)))
+    return trees, np.array(poses), pairs
+
+
+def test_graph_recovers_exact_data_with_isam2_and_lm():
+    trees, poses, pairs = _synthetic()
+    tr = track(pairs)
+    # start the solvers away from the truth
+    noisy = Tracks(poses=tr.poses + np.array([0.02, -0.03, 0.01]) * (np.arange(len(poses)) > 0)[:, None],
+                   motion_status=tr.motion_status, tree_of=tr.tree_of, n_trees=tr.n_trees)
+    problem = build_graph(pairs, noisy, options=GraphOptions(robust="none"))
+    seen = [int(o.fix_index[k]) for o, ids in zip(pairs, tr.tree_of) for k in range(len(o))]
+    first_tree = {}
+    for o, ids in zip(pairs, tr.tree_of):
+        for k, j in zip(o.fix_index, ids):
+            first_tree.setdefault(int(j), int(k))
+    truth = trees[[first_tree[j] for j in range(tr.n_trees)]]
+    ests = {}
+    for method in ("isam2", "lm"):
+        est = read_estimate(problem, solve(problem, method=method))
+        np.testing.assert_allclose(est.poses, poses, atol=1e-5)
+        np.testing.assert_allclose(est.tree_xz, truth, atol=1e-5)
+        assert np.all(np.linalg.eigvalsh(est.tree_cov) > 0)
+        ests[method] = est
+    # the incremental solver's marginals agree with the batch ones (σ to 0.1 %, correlations to
+    # 0.01: iSAM2 relinearises only above its threshold, so its linearisation point differs a little)
+    def sig_corr(c):
+        s = np.sqrt(np.einsum("nii->ni", c))
+        return s, c[:, 0, 1] / (s[:, 0] * s[:, 1])
+    (s_i, r_i), (s_l, r_l) = sig_corr(ests["isam2"].tree_cov), sig_corr(ests["lm"].tree_cov)
+    np.testing.assert_allclose(s_i, s_l, rtol=1e-3)
+    np.testing.assert_allclose(r_i, r_l, atol=1e-2)
+    assert len(seen) == len(problem.obs_tree)
+
+
+def test_map_sigma_is_calibrated_by_monte_carlo():
+    """Independent noise draws on a synthetic drive: RMS of error/σ of the trees near 1."""
+    z = []
+    for seed in range(12):
+        trees, poses, pairs = _synthetic(np.random.default_rng(100 + seed))
+        m = build_map(pairs, options=MapOptions(graph=GraphOptions(obs_correlation=0.0)))
+        for t in m.trees:
+            k = np.argmin(np.hypot(trees[:, 0] - t.x_m, trees[:, 1] - t.z_m))
+            if t.status == "ok":
+                z.append(((t.x_m - trees[k, 0]) / t.sigma_x_m, (t.z_m - trees[k, 1]) / t.sigma_z_m))
+    z = np.array(z)
+    assert len(z) > 150
+    zr = float(np.sqrt(np.mean(z ** 2)))
+    assert 0.8 < zr < 1.25, zr
+
+
+def test_map_of_a_synthetic_drive_counts_each_tree_once():
+    trees, poses, pairs = _synthetic(np.random.default_rng(7))
+    m = build_map(pairs)
+    counts = np.bincount(np.concatenate([o.fix_index for o in pairs]))
+    seen = set(np.nonzero(counts >= 2)[0].tolist())
+    assert len([t for t in m.trees if t.status == "ok"]) == len(seen)
+    assert len([t for t in m.trees if t.status == "tentative"]) == int(np.sum(counts == 1))
+    assert [t.tree_id for t in m.trees] == list(range(1, len(m.trees) + 1))
+    assert {t.row for t in m.trees} == {"left", "right"}
+    assert m.inventory["rows"]["left"]["count"] + m.inventory["rows"]["right"]["count"] == len(seen)
+    assert len(m.trajectory) == len(pairs) and all(p.status == "ok" for p in m.trajectory)
+    assert m.rows.spacing_m == pytest.approx(3.0, abs=0.02)
+    # heading error to the centre line: the true heading (the rows are along M's z axis)
+    np.testing.assert_allclose(m.rows.heading_deg, np.degrees(poses[:, 2]), atol=0.2)
+
+
+def test_merge_duplicates_merges_only_trees_never_seen_together():
+    tracks = Tracks(poses=np.zeros((3, 3)), motion_status=("first", "ok", "ok"),
+                    tree_of=(np.array([0, 2]), np.array([1, 2]), np.array([3])), n_trees=4)
+    xz = np.array([[1.5, 5.0], [1.52, 5.03], [1.5, 5.2], [-1.5, 5.0]])
+    cov = np.tile(np.eye(2) * 0.02 ** 2, (4, 1, 1))
+    merged, n = merge_duplicates(tracks, xz, cov, max_m=1.0, chi2=13.8)
+    # 0 and 1 merge (never together); 2 was seen with both and stays apart
+    assert n == 1 and merged.n_trees == 3
+    assert merged.tree_of[0][0] == merged.tree_of[1][0] != merged.tree_of[0][1]
+
+
+def test_row_names_and_outer_rows():
+    assert [row_name(d, 3.0) for d in (-1.5, 1.4, -4.5, 4.6, 7.4)] == ["left", "right", "left_2", "right_2",
+                                                                        "right_3"]
+    z = np.arange(8) * 1.5
+    xz = np.concatenate([np.column_stack([np.full(8, x), z]) for x in (-4.5, -1.5, 1.5, 4.5)])
+    res = fit_rows(xz, np.ones(len(xz), bool), np.array([[0.2, 0.0, math.radians(2.0)]]))
+    assert res.status == "ok" and res.spacing_m == pytest.approx(3.0, abs=1e-6)
+    assert list(res.labels[:8]) == ["left_2"] * 8 and list(res.labels[24:]) == ["right_2"] * 8
+    assert res.offset_m[0] == pytest.approx(0.2, abs=1e-6)
+    assert res.heading_deg[0] == pytest.approx(2.0, abs=1e-6)
+
+
+# -- the Done-when figures on rendered drives (slow) --------------------------------------------
+@lru_cache(maxsize=None)
+def _drive(name: str, seed: int, n: int = 20, size=(640, 360)):
+    """Render a drive, locate with exact boxes (mount given), map it; cached per session."""
+    from stereoloc.localisation import locate_pair
+    from stereoloc.rectification import rectify
+    from stereoloc.rig import ImageSize
+    from stereoloc.sim import CameraPose, OrchardParams, example_rig, orchard_scene
+    from stereoloc.sim.sequence import DRIVES, drive_poses, render_drive, score_drive, true_map, true_trajectory
+    from stereoloc.tracking import observations_from_fixes
+
+    d = DRIVES[name]
+    rig = example_rig().scaled(ImageSize(*size))
+    scene = orchard_scene(OrchardParams(), seed=seed)
+    poses = drive_poses(CameraPose(height_m=d["height_m"], pitch_deg=d["pitch_deg"], roll_deg=d["roll_deg"]),
+                        n_pairs=n, seed=seed)
+    seq = render_drive(rig, scene, poses, seed=seed, light=d["light"])
+    rect = rectify(seq[0].rig)
+    pairs, seen = [], []
+    for i, p in enumerate(seq):
+        fixes = locate_pair(p.rig, p.left, p.right, p.labelled_boxes(), rect=rect, image_name=f"{i:06d}_left.png",
+                            mount=seq[0].rig.mount)
+        pairs.append(observations_from_fixes(i, f"{i:06d}_left.png", fixes, focal_px=rect.fx_px))
+        seen.append([(t.id, t.distance_m, f.ok and "truncated" not in f.flag_set)
+                     for t, f in zip(p.labelled_truth(), fixes)])
+    m = build_map(pairs)
+    return m, score_drive(m.trees, m.trajectory, true_map(scene, poses[0].pose), true_trajectory(poses), seen)
+
+
+DRIVE_CASES = [("level", 11), ("pitched-low-light", 12)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name,seed", DRIVE_CASES)
+def test_drive_trees_recall_accuracy_duplicates(name, seed):
+    m, s = _drive(name, seed)
+    assert s.n_target >= 10
+    assert s.recall >= TOL["recall"], s
+    assert s.rms_m <= TOL["rms_m"], s
+    assert s.duplicates == 0, s
+    assert s.false_rate <= TOL["false_rate"], s
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name,seed", DRIVE_CASES)
+def test_drive_trajectory_end(name, seed):
+    m, s = _drive(name, seed)
+    assert s.end_error_rel <= TOL["end_rel"], s
+    assert s.end_heading_err_deg <= TOL["end_heading_deg"], s
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name,seed", DRIVE_CASES)
+def test_drive_sigma_calibrated_and_rows_exact(name, seed):
+    m, s = _drive(name, seed)
+    lo, hi = TOL["z_rms"]
+    assert lo <= s.z_rms <= hi, s
+    assert s.rows_map == s.rows_true, s
