@@ -56,6 +56,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     g.add_argument("--mount-roll-deg", type=float, metavar="DEG", help="roll, > 0 right side down")
     m = p.add_argument_group("map")
     m.add_argument("--odometry", metavar="FILE", help="CSV image,x_m,z_m,heading_deg (relative motion used)")
+    m.add_argument("--odometry-sigma-m", type=float, default=0.01, metavar="M",
+                   help="odometry σ per step on x and z, plus --odometry-sigma-rel x the step (default 0.01)")
+    m.add_argument("--odometry-sigma-rel", type=float, default=0.02, metavar="R", help="default 0.02")
+    m.add_argument("--odometry-sigma-deg", type=float, default=0.5, metavar="DEG",
+                   help="odometry heading σ per step (default 0.5)")
     m.add_argument("--origin", metavar="LAT,LON,HEADING",
                    help="georeference trees.geojson: M's origin and the compass bearing of its z axis")
     m.add_argument("--solver", choices=("isam2", "lm"), default="isam2",
@@ -207,10 +212,16 @@ def run(args) -> int:
 
 def _build_and_write(args, rig, names, fixes_per_pair, pairs, odometry, origin, failures) -> int:
     from ..io import mapfiles as mf
+    import dataclasses
+
     from ..mapping import MapOptions, build_map
     from ..plots.map import map_figure
 
-    tmap = build_map(pairs, odometry=odometry, options=MapOptions(method=args.solver))
+    opts = MapOptions(method=args.solver)
+    opts = dataclasses.replace(opts, graph=dataclasses.replace(
+        opts.graph, odometry_sigma_m=args.odometry_sigma_m, odometry_sigma_rel=args.odometry_sigma_rel,
+        odometry_sigma_deg=args.odometry_sigma_deg))
+    tmap = build_map(pairs, odometry=odometry, options=opts)
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     all_fixes, tree_ids = [], []

@@ -143,7 +143,7 @@ def build_graph(pairs, tracks, *, odometry=None, options: GraphOptions | None = 
         if prev is None:
             g.add(gtsam.PriorFactorPose2(key, gtsam.Pose2(), prior))
         else:
-            odo = odometry[i] if odometry is not None and odometry[prev] is not None and i - prev == 1 else None
+            odo = odometry[i] if odometry is not None and i - prev == 1 else None
             if odometry is not None and odo is not None:
                 step = float(np.hypot(odo[0], odo[1]))
                 s = opts.odometry_sigma_m + opts.odometry_sigma_rel * step
