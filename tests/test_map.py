@@ -1,6 +1,6 @@
 """The map: the GTSAM graph against a batch reference and exact synthetic data, σ calibration
 by Monte Carlo, duplicate merging, rows; and (slow) the Done-when figures of issue 15 on
-simulated drives at 640x360, 20 pairs, on seeds the code was not tuned on (tuned on 1-3)."""
+simulated drives at 640x360, 20 pairs, on seeds the code was not tuned on (see DRIVE_CASES)."""
 import math
 from functools import lru_cache
 
@@ -163,7 +163,8 @@ def _drive(name: str, seed: int, n: int = 20, size=(640, 360)):
     return m, score_drive(m.trees, m.trajectory, true_map(scene, poses[0].pose), true_trajectory(poses), seen)
 
 
-DRIVE_CASES = [("level", 11), ("pitched-low-light", 12)]
+# seeds 1-3 were tuned on and 11, 12 used to diagnose (the "far" status came from 12): judged on 13, 14
+DRIVE_CASES = [("level", 13), ("pitched-low-light", 14)]
 
 
 @pytest.mark.slow

@@ -32,10 +32,12 @@ class GraphOptions:
     """Noise and robustness of :func:`build_graph`.
 
     - ``robust``: ``"huber"``, ``"cauchy"`` or ``"none"``; ``robust_k`` its threshold in σ.
-    - ``obs_correlation``: ρ of the errors of one tree's observations from different pairs (same
-      bark, same silhouette, similar view): each observation's σ is scaled by
-      ``sqrt(1 + ρ (n - 1))`` for a tree seen ``n`` times, so the fused σ is that of the mean of
-      ``n`` equicorrelated measurements.
+    - ``obs_correlation``: ρ of the RANGE errors of one tree's observations from different pairs
+      (the same bark and trunk surface give the disparity the same bias from pair to pair):
+      each observation's range σ is scaled by ``sqrt(1 + ρ (n - 1))`` for a tree seen ``n``
+      times, so the fused σ is that of the mean of ``n`` equicorrelated measurements. The
+      bearing (the box's column: independent pixel rounding per pair) is not inflated unless
+      ``bearing_correlation`` says so.
     - ``odometry_sigma_m``, ``odometry_sigma_rel``, ``odometry_sigma_deg``: the given odometry's
       σ per step: ``sigma_m + sigma_rel * step`` on each of x and z, and on the heading.
     - ``weak_sigma_m``, ``weak_sigma_deg``: the weak motion prior without odometry.
@@ -44,6 +46,7 @@ class GraphOptions:
     robust: str = "huber"
     robust_k: float = 2.0
     obs_correlation: float = 0.0
+    bearing_correlation: float = 0.0
     odometry_sigma_m: float = 0.01
     odometry_sigma_rel: float = 0.02
     odometry_sigma_deg: float = 0.5
@@ -53,8 +56,10 @@ class GraphOptions:
     def __post_init__(self):
         if self.robust not in ("huber", "cauchy", "none"):
             raise ValidationError(f"must be huber, cauchy or none, got {self.robust!r}", field="robust")
-        if not 0.0 <= self.obs_correlation < 1.0:
-            raise ValidationError(f"must be in [0, 1), got {self.obs_correlation!r}", field="obs_correlation")
+        for name in ("obs_correlation", "bearing_correlation"):
+            v = getattr(self, name)
+            if not 0.0 <= v < 1.0:
+                raise ValidationError(f"must be in [0, 1), got {v!r}", field=name)
 
 
 @dataclass(frozen=True, eq=False)
@@ -122,7 +127,8 @@ def build_graph(pairs, tracks, *, odometry=None, options: GraphOptions | None = 
     for i, obs in enumerate(pairs):
         if obs is not None and len(obs):
             np.add.at(n_obs_tree, tracks.tree_of[i][tracks.tree_of[i] >= 0], 1)
-    inflate = np.sqrt(1.0 + opts.obs_correlation * np.maximum(n_obs_tree - 1, 0))
+    inflate_r = np.sqrt(1.0 + opts.obs_correlation * np.maximum(n_obs_tree - 1, 0))
+    inflate_b = np.sqrt(1.0 + opts.bearing_correlation * np.maximum(n_obs_tree - 1, 0))
     prior = gtsam.noiseModel.Diagonal.Sigmas(np.full(3, 1e-6))
     weak = gtsam.noiseModel.Diagonal.Sigmas(np.array([opts.weak_sigma_m, opts.weak_sigma_m,
                                                       np.radians(opts.weak_sigma_deg)]))
@@ -164,7 +170,7 @@ def build_graph(pairs, tracks, *, odometry=None, options: GraphOptions | None = 
                 tree_seen[j] = True
             x, z = obs.xz_m[k]
             r = float(np.hypot(x, z))
-            sig = np.array([obs.sigma_tangent_m[k] / r, obs.sigma_range_m[k]]) * inflate[j]
+            sig = np.array([obs.sigma_tangent_m[k] / r * inflate_b[j], obs.sigma_range_m[k] * inflate_r[j]])
             noise = _robust(gtsam.noiseModel.Diagonal.Sigmas(sig), opts)
             g.add(gtsam.BearingRangeFactor2D(key, L(j), gtsam.Rot2(float(np.arctan2(z, x))), r, noise))
             o_pair.append(i)

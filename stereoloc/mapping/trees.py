@@ -1,7 +1,10 @@
 """The fused tree map: track, build the graph, solve, merge duplicate trees, re-solve, and
 read the trees (position and covariance, fused diameter, status), the trajectory and the rows.
 
-A tree seen in ``min_pairs`` (2) or more pairs is ``ok``; one seen once is ``tentative``. Two
+A tree seen in ``min_pairs`` (2) or more pairs is ``ok``; one seen once is ``tentative``; one
+seen only farther than ``confirm_max_m`` is ``far`` (its position and σ are kept, but at that
+range a stereo fix's error is a few percent and an occasional bad disparity there is not
+covered by its σ: such fixes make a second copy of a tree that the σ-gated merge cannot join). Two
 trees are merged when they are within ``merge_max_m`` and ``merge_chi2`` (Mahalanobis with both
 covariances) of each other and were never seen in the same pair, so no tree is counted twice.
 """
@@ -32,6 +35,7 @@ class MapOptions:
     merge_chi2: float = 13.8
     merge_floor_m: float = 0.05
     rows_ransac_m: float = 0.3
+    confirm_max_m: float = 12.0
 
 
 @dataclass(frozen=True)
@@ -174,6 +178,7 @@ def _read_map(pairs, tracks, problem, est, opts: MapOptions) -> TreeMap:
     n_pairs_seen = np.zeros(t, int)
     first, last = np.full(t, -1), np.full(t, -1)
     diam_i, diam, sdiam = [], [], []
+    near = np.full(t, np.inf)
     for i, obs in enumerate(pairs):
         if obs is None:
             continue
@@ -182,6 +187,7 @@ def _read_map(pairs, tracks, problem, est, opts: MapOptions) -> TreeMap:
             if j < 0:
                 continue
             n_pairs_seen[j] += 1
+            near[j] = min(near[j], float(obs.range_m[k]))
             first[j] = i if first[j] < 0 else first[j]
             last[j] = i
             diam_i.append(j)
@@ -191,7 +197,8 @@ def _read_map(pairs, tracks, problem, est, opts: MapOptions) -> TreeMap:
     # ids 1.. in order of first sight; a landmark that ended up without observations is dropped
     order = [j for j in np.argsort(first, kind="stable") if first[j] >= 0]
     new_id = {int(j): k + 1 for k, j in enumerate(order)}
-    ok = n_pairs_seen >= opts.min_pairs
+    ok = (n_pairs_seen >= opts.min_pairs) & (near <= opts.confirm_max_m)
+    status = np.where(n_pairs_seen < opts.min_pairs, "tentative", np.where(ok, "ok", "far"))
     rows = fit_rows(est.tree_xz, ok, est.poses, ransac_m=opts.rows_ransac_m)
     names = [p.image if p is not None else "" for p in pairs]
     trees = []
@@ -202,7 +209,7 @@ def _read_map(pairs, tracks, problem, est, opts: MapOptions) -> TreeMap:
                              sigma_z_m=float(math.sqrt(c[1, 1])), cov_xz_m2=float(c[0, 1]),
                              diameter_m=float(d_f[j]), sigma_diameter_m=float(s_f[j]),
                              observations=int(n_pairs_seen[j]), first_image=names[first[j]],
-                             last_image=names[last[j]], status="ok" if ok[j] else "tentative"))
+                             last_image=names[last[j]], status=str(status[j])))
     traj = []
     for i, obs in enumerate(pairs):
         p, c = est.poses[i], est.pose_cov[i]

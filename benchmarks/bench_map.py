@@ -1,0 +1,268 @@
+#!/usr/bin/env python3
+"""The orchard map (issue 15): accuracy on full-size simulated drives, whole-process speed of
+``stereoloc map`` on a long JPEG drive, and the optimisation's growth with the number of trees.
+
+    .venv/bin/python benchmarks/bench_map.py [--quick] [--only accuracy speed graph]
+
+1. Accuracy: the example rig at 1280x720, 40 pairs 0.30-0.35 m apart with a sway of +-0.12 m
+   and +-3 deg, exact boxes, no odometry; a level camera at 1.0 m and a camera at 1.2 m pitched
+   4 deg and rolled 1.5 deg in low light (mount given); seeds 41, 42 (not tuned on). The
+   Done-when figures of :func:`stereoloc.sim.sequence.score_drive`.
+2. Speed: a 200-pair level drive at 1280x720 written as JPEG (quality 92) with VOC boxes,
+   rendered once and cached in ``benchmarks/.cache/``; ``stereoloc map`` run as a subprocess,
+   the start-up (a 1-pair drive, same command) measured separately and taken out. Baseline in
+   the same run: ``stereoloc locate`` on the same pairs (the per-pair work without the map).
+3. Graph: synthetic drives with 100, 500 and 2,000 trees (two rows, 1.6 m planting, a pair
+   every 0.32 m, trees seen from 1.5 to 9 m): track + build + iSAM2 + all marginals, median of
+   repeats; time per tree shows whether the growth is linear. Batch LM on the same graphs for
+   reference.
+``--quick``: 20-pair drives, a 60-pair speed drive, 100/500 trees (smoke run).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+
+import numpy as np  # noqa: E402
+
+CACHE = HERE / ".cache"
+TARGET_PPS = 15.0
+
+
+def render_drive_dir(out: Path, name: str, seed: int, n: int, size=None, ext=".png", jpeg_quality=None):
+    """Render a drive into ``out`` (pairs/, boxes/, rig.yaml, truth); cached by a done-marker."""
+    from stereoloc.io.boxes import write_voc
+    from stereoloc.io.images import write_image
+    from stereoloc.io.mapfiles import write_trajectory_truth, write_trees_truth
+    from stereoloc.io.rigfiles import save_rig
+    from stereoloc.rig import ImageSize
+    from stereoloc.sim import CameraPose, OrchardParams, example_rig, orchard_scene
+    from stereoloc.sim.sequence import DRIVES, drive_poses, render_drive, true_map, true_trajectory
+
+    if (out / "done").exists():
+        return out
+    d = DRIVES[name]
+    rig = example_rig() if size is None else example_rig().scaled(ImageSize(*size))
+    n_trees = int(n * 0.33 / 1.6) + 20
+    scene = orchard_scene(OrchardParams(n_trees_per_row=max(30, n_trees)), seed=seed)
+    poses = drive_poses(CameraPose(height_m=d["height_m"], pitch_deg=d["pitch_deg"], roll_deg=d["roll_deg"]),
+                        n_pairs=n, seed=seed)
+    names, seen = [], []
+    for fp in poses:
+        seq = render_drive(rig, scene, [fp], seed=seed, light=d["light"])
+        p = seq[0]
+        stem = f"{fp.frame:06d}"
+        # JPEG in the files: the speed run decodes what a camera logger writes
+        write_image(out / "pairs" / f"{stem}_left{ext}", p.left, **({"quality": jpeg_quality} if jpeg_quality else {}))
+        write_image(out / "pairs" / f"{stem}_right{ext}", p.right, **({"quality": jpeg_quality} if jpeg_quality else {}))
+        write_voc(out / "boxes" / f"{stem}_left.xml", p.labelled_boxes(), image_size=p.rig.image_size)
+        names.append(f"{stem}_left{ext}")
+        seen.append(";".join(f"{t.id}:{t.distance_m:.3f}" for t in p.labelled_truth()))
+        if fp.frame == 0:
+            save_rig(p.rig, out / "rig.yaml", note="true rig of a stereoloc simulation")
+    write_trees_truth(out / "trees_truth.csv", true_map(scene, poses[0].pose))
+    write_trajectory_truth(out / "trajectory_truth.csv", true_trajectory(poses), names)
+    (out / "seen.txt").write_text("\n".join(seen) + "\n")
+    (out / "done").write_text("ok\n")
+    return out
+
+
+def map_in_process(drive: Path):
+    """Locate with the drive's boxes and map it; returns the TreeMap and the seen list."""
+    from stereoloc.io.boxes import read_boxes
+    from stereoloc.io.images import read_image
+    from stereoloc.io.rigfiles import load_rig
+    from stereoloc.localisation import locate_pair
+    from stereoloc.mapping import build_map
+    from stereoloc.rectification import rectify
+    from stereoloc.tracking import observations_from_fixes
+
+    rig = load_rig(drive / "rig.yaml")
+    rect = rectify(rig)
+    lines = (drive / "seen.txt").read_text().splitlines()
+    pairs, seen = [], []
+    for i, line in enumerate(lines):
+        left_p = sorted((drive / "pairs").glob(f"{i:06d}_left.*"))[0]
+        right_p = sorted((drive / "pairs").glob(f"{i:06d}_right.*"))[0]
+        left, right = read_image(left_p), read_image(right_p)
+        boxes = list(read_boxes(drive / "boxes" / f"{i:06d}_left.xml", image_size=rig.image_size.as_tuple()))
+        fixes = locate_pair(rig, left, right, boxes, rect=rect, image_name=left_p.name, mount=rig.mount)
+        pairs.append(observations_from_fixes(i, left_p.name, fixes, focal_px=rect.fx_px))
+        ids = [(int(a), float(b)) for a, b in (tok.split(":") for tok in line.split(";") if tok)]
+        seen.append([(tid, dist, f.ok and "truncated" not in f.flag_set) for (tid, dist), f in zip(ids, fixes)])
+    return build_map(pairs), seen
+
+
+def accuracy(quick: bool):
+    from stereoloc.io.mapfiles import read_trajectory_truth, read_trees_truth
+    from stereoloc.sim.sequence import score_drive
+
+    n = 20 if quick else 40
+    rows = []
+    for name, seed in (("level", 41), ("pitched-low-light", 42)):
+        drive = render_drive_dir(CACHE / f"acc_{name}_{seed}_{n}", name, seed, n)
+        t0 = time.perf_counter()
+        m, seen = map_in_process(drive)
+        took = time.perf_counter() - t0
+        truth = read_trees_truth(drive / "trees_truth.csv")
+        traj = [p for _, p in read_trajectory_truth(drive / "trajectory_truth.csv")]
+        s = score_drive(m.trees, m.trajectory, truth, traj, seen)
+        rows.append((name, seed, n, s, took))
+    print("### Accuracy (1280x720, exact boxes, no odometry)\n")
+    print("| drive | seed | pairs | trees (≥2 pairs ≤9 m) | ok within 0.25 m | RMS | duplicates | false | "
+          "end error / distance | end heading error | RMS err/σ | rows map = truth |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for name, seed, n, s, took in rows:
+        print(f"| {name} | {seed} | {n} | {s.n_target} | {s.recall * 100:.1f} % | {s.rms_m * 100:.2f} cm | "
+              f"{s.duplicates} | {s.false_trees} of {s.n_ok} | {s.end_error_rel * 100:.2f} % of {s.distance_m:.1f} m | "
+              f"{s.end_heading_err_deg:.2f}° | {s.z_rms:.2f} | {s.rows_map == s.rows_true} "
+              f"({s.rows_map} vs {s.rows_true}) |")
+    ok = all(s.recall >= 0.95 and s.rms_m <= 0.03 and s.duplicates == 0 and s.false_rate <= 0.02
+             and s.end_error_rel <= 0.01 and s.end_heading_err_deg <= 0.5 and 0.7 <= s.z_rms <= 1.4
+             and s.rows_map == s.rows_true for *_, s, _ in rows)
+    print(f"\nTargets (≥95 %, ≤3 cm, 0 duplicates, ≤2 % false, ≤1 %, ≤0.5°, err/σ in [0.7, 1.4], rows exact): "
+          f"{'met' if ok else 'NOT met'}\n")
+
+
+def _cli(args, env):
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "stereoloc"] + [str(a) for a in args], capture_output=True, text=True,
+                       env=env, cwd=HERE.parent)
+    took = time.perf_counter() - t0
+    if r.returncode not in (0, 1):
+        raise RuntimeError(r.stderr[-1500:])
+    return took
+
+
+def speed(quick: bool):
+    n = 60 if quick else 200
+    drive = render_drive_dir(CACHE / f"speed_level_51_{n}_jpg", "level", 51, n, ext=".jpg", jpeg_quality=92)
+    one = CACHE / "speed_one"
+    (one / "pairs").mkdir(parents=True, exist_ok=True)
+    (one / "boxes").mkdir(parents=True, exist_ok=True)
+    for suf in ("_left.jpg", "_right.jpg"):
+        dst = one / "pairs" / f"000000{suf}"
+        if not dst.exists():
+            os.link(drive / "pairs" / f"000000{suf}", dst)
+    if not (one / "boxes" / "000000_left.xml").exists():
+        os.link(drive / "boxes" / "000000_left.xml", one / "boxes" / "000000_left.xml")
+    env = dict(os.environ, PYTHONPATH=str(HERE.parent), OMP_NUM_THREADS=os.environ.get("OMP_NUM_THREADS", "2"))
+    out = CACHE / "speed_out"
+    reps = 1 if quick else 3
+    t_map, t_loc, t_one_map, t_one_loc = [], [], [], []
+    for _ in range(reps):
+        t_one_map.append(_cli(["map", "--rig", drive / "rig.yaml", "--pairs", one / "pairs", "--boxes", one / "boxes",
+                               "-o", out / "one", "--no-progress"], env))
+        t_map.append(_cli(["map", "--rig", drive / "rig.yaml", "--pairs", drive / "pairs", "--boxes",
+                           drive / "boxes", "-o", out / "map", "--no-progress"], env))
+        t_one_loc.append(_cli(["locate", "--rig", drive / "rig.yaml", "--pairs", one / "pairs", "--boxes",
+                               one / "boxes", "-o", out / "one.csv", "--no-progress"], env))
+        t_loc.append(_cli(["locate", "--rig", drive / "rig.yaml", "--pairs", drive / "pairs", "--boxes",
+                           drive / "boxes", "-o", out / "loc.csv", "--no-progress"], env))
+    med = lambda v: float(np.median(v))  # noqa: E731
+    pps_map = (n - 1) / (med(t_map) - med(t_one_map))
+    pps_loc = (n - 1) / (med(t_loc) - med(t_one_loc))
+    print(f"### Speed (whole process, {n} pairs 1280x720 JPEG, boxes given; medians of {reps})\n")
+    print("| command | whole run | start-up (1-pair run) | pairs/s without start-up |")
+    print("|---|---|---|---|")
+    print(f"| stereoloc locate (baseline) | {med(t_loc):.1f} s | {med(t_one_loc):.2f} s | {pps_loc:.1f} |")
+    print(f"| stereoloc map | {med(t_map):.1f} s | {med(t_one_map):.2f} s | {pps_map:.1f} |")
+    print(f"\nmap / locate throughput: {pps_map / pps_loc:.2f}; target ≥ {TARGET_PPS:g} pairs/s: "
+          f"{'met' if pps_map >= TARGET_PPS else 'NOT met'} (this 2-core machine is shared: load "
+          f"{os.getloadavg()[0]:.1f})\n")
+
+
+def synthetic_drive(n_trees: int, rng):
+    from stereoloc.tracking import local_from_map
+    from stereoloc.tracking.observations import PairObservations
+
+    per_row = n_trees // 2
+    z = np.arange(per_row) * 1.6 + 2.0
+    trees = np.concatenate([np.column_stack([np.full(per_row, -1.5), z]),
+                            np.column_stack([np.full(per_row, 1.5), z + 0.7])])
+    n_pairs = int((z[-1] - 2.0) / 0.32) + 1
+    pairs = []
+    order = np.argsort(trees[:, 1])
+    zs = trees[order, 1]
+    for i in range(n_pairs):
+        p = np.array([0.05 * math.sin(i / 3), 0.32 * i, math.radians(2.0 * math.sin(i / 4))])
+        lo, hi = np.searchsorted(zs, p[1] + 0.5), np.searchsorted(zs, p[1] + 10.0)
+        cand = order[lo:hi]
+        loc = local_from_map(p, trees[cand])
+        keep = (loc[:, 1] > 1.5) & (np.hypot(loc[:, 0], loc[:, 1]) < 9.0)
+        vis, q = cand[keep], loc[keep]
+        b = np.arctan2(q[:, 0], q[:, 1])
+        s_r = 0.002 * np.hypot(q[:, 0], q[:, 1])
+        s_t = np.full(len(q), 0.004)
+        er = np.stack([np.sin(b), np.cos(b)], 1)
+        et = np.stack([np.cos(b), -np.sin(b)], 1)
+        q = q + er * (s_r * rng.normal(size=len(q)))[:, None] + et * (s_t * rng.normal(size=len(q)))[:, None]
+        cov = s_r[:, None, None] ** 2 * er[:, :, None] * er[:, None] + s_t[:, None, None] ** 2 * et[:, :, None] * et[:, None]
+        k = len(vis)
+        pairs.append(PairObservations(i, f"{i:06d}", vis, q, cov, np.hypot(q[:, 0], q[:, 1]), np.arctan2(q[:, 0], q[:, 1]),
+                                      s_r, s_t, np.full(k, 0.2), np.full(k, 0.01)))
+    return pairs
+
+
+def graph(quick: bool):
+    from stereoloc.mapping import build_graph, read_estimate, solve
+    from stereoloc.tracking import track
+
+    sizes = (100, 500) if quick else (100, 500, 2000)
+    reps = 1 if quick else 3
+    print("### Optimisation time vs map size (synthetic drives; median of repeats)\n")
+    print("| trees | pairs | factors | track | build | iSAM2 + marginals | per tree | batch LM + marginals |")
+    print("|---|---|---|---|---|---|---|---|")
+    per_tree = []
+    for n in sizes:
+        rng = np.random.default_rng(n)
+        pairs = synthetic_drive(n, rng)
+        tt, tb, ti, tl = [], [], [], []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            tr = track(pairs)
+            t1 = time.perf_counter()
+            prob = build_graph(pairs, tr)
+            t2 = time.perf_counter()
+            read_estimate(prob, solve(prob, method="isam2"))
+            t3 = time.perf_counter()
+            tt.append(t1 - t0)
+            tb.append(t2 - t1)
+            ti.append(t3 - t2)
+            if n <= 500 or not quick:
+                t4 = time.perf_counter()
+                read_estimate(prob, solve(prob, method="lm"))
+                tl.append(time.perf_counter() - t4)
+        n_f = sum(g.size() for g in prob.factors)
+        med = lambda v: float(np.median(v)) if v else float("nan")  # noqa: E731
+        total = med(tt) + med(tb) + med(ti)
+        per_tree.append(total / prob.n_trees)
+        print(f"| {prob.n_trees} | {len(pairs)} | {n_f} | {med(tt):.2f} s | {med(tb):.2f} s | {med(ti):.2f} s | "
+              f"{total / prob.n_trees * 1000:.2f} ms | {med(tl):.2f} s |")
+    ratio = per_tree[-1] / per_tree[0]
+    print(f"\nTime per tree, largest / smallest map: {ratio:.2f} (1.0 = linear growth; "
+          f"{'about linear' if ratio < 1.5 else 'NOT linear'})\n")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--only", nargs="*", default=None, choices=("accuracy", "speed", "graph"))
+    args = ap.parse_args(argv)
+    parts = args.only or ["graph", "accuracy", "speed"]
+    print("## Orchard map (bench_map)\n")
+    for p in parts:
+        {"accuracy": accuracy, "speed": speed, "graph": graph}[p](args.quick)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
