@@ -4,6 +4,12 @@
 touches the recent part of the Bayes tree, so a drive's cost grows about linearly with its
 length) or, with ``method="lm"``, optimises it in one batch with Levenberg-Marquardt (the
 reference). :func:`read_estimate` asks for every marginal covariance explicitly.
+
+The marginals come from ``gtsam.Marginals`` on the whole graph at the final estimate (one
+elimination in a fill-reducing order, whose tree is shallow), not from iSAM2's Bayes tree: there
+a variable's marginal costs the depth of its clique, which for the oldest part of a long drive
+grows with the drive, and reading them all grew with the square of its length (measured:
+benchmarks/bench_map.py).
 """
 from __future__ import annotations
 
@@ -43,22 +49,38 @@ class MapEstimate:
     tree_cov: np.ndarray
 
 
-def solve(problem: MapProblem, *, method: str = "isam2", extra_updates: int = 2) -> Solution:
+def solve(problem: MapProblem, *, method: str = "isam2", extra_updates: int = 2, polish: int = 3) -> Solution:
     """Optimise ``problem``; ``extra_updates`` empty iSAM2 updates at the end let the last
-    relinearisations settle."""
+    relinearisations settle; ``polish``: at most that many batch Levenberg-Marquardt iterations
+    from iSAM2's estimate (0: none)."""
     import gtsam
 
     if method == "isam2":
         params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(0.01)
-        params.relinearizeSkip = 1
+        # relinearise a variable when it moved 0.1 (m or rad) from its linearisation point,
+        # checked every 10 updates (GTSAM's usual setting). A 1 cm threshold made the updates
+        # of a long drive grow (measured 1 -> 60 ms per pair over 1,500 pairs): the small
+        # moves of old variables kept re-eliminating the tree from the start of the drive.
+        params.setRelinearizeThreshold(0.1)
+        params.relinearizeSkip = 10
         isam = gtsam.ISAM2(params)
         for g, v in zip(problem.factors, problem.values):
             if g.size() or v.size():
                 isam.update(g, v)
         for _ in range(extra_updates):
             isam.update()
-        return Solution(isam.calculateEstimate(), isam, "isam2")
+        values = isam.calculateEstimate()
+        graph = gtsam.NonlinearFactorGraph()
+        for g in problem.factors:
+            graph.push_back(g)
+        if polish:
+            # the variables that moved less than the threshold are still linearised where they
+            # were first put: a few batch iterations from iSAM2's estimate (each one sparse
+            # elimination, linear in the drive's length) take the last tenths of a millimetre
+            lm = gtsam.LevenbergMarquardtParams()
+            lm.setMaxIterations(polish)
+            values = gtsam.LevenbergMarquardtOptimizer(graph, values, lm).optimize()
+        return Solution(values, gtsam.Marginals(graph, values), "isam2")
     if method == "lm":
         graph, init = gtsam.NonlinearFactorGraph(), gtsam.Values()
         for g, v in zip(problem.factors, problem.values):
