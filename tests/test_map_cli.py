@@ -98,6 +98,7 @@ def test_map_cli_bad_inputs(drive, tmp_path, cli):
     assert code == 1 and "000003_left.png" in err
     traj = mf.read_trajectory(tmp_path / "m" / "trajectory.csv")
     assert traj[3].status == "failed" and math.isnan(traj[3].x_m) and traj[4].status != "failed"
+    assert traj[3].image == "000003_left.png"
 
 
 def test_map_files_round_trip(tmp_path):

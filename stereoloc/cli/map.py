@@ -221,7 +221,7 @@ def _build_and_write(args, rig, names, fixes_per_pair, pairs, odometry, origin, 
     opts = dataclasses.replace(opts, graph=dataclasses.replace(
         opts.graph, odometry_sigma_m=args.odometry_sigma_m, odometry_sigma_rel=args.odometry_sigma_rel,
         odometry_sigma_deg=args.odometry_sigma_deg))
-    tmap = build_map(pairs, odometry=odometry, options=opts)
+    tmap = build_map(pairs, odometry=odometry, options=opts, names=names)
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     all_fixes, tree_ids = [], []

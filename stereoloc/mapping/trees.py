@@ -156,11 +156,12 @@ def _solve(pairs, tracks, odometry, opts: MapOptions):
     return problem, read_estimate(problem, solve(problem, method=opts.method))
 
 
-def build_map(pairs, *, odometry=None, options: MapOptions | None = None) -> TreeMap:
+def build_map(pairs, *, odometry=None, options: MapOptions | None = None, names=None) -> TreeMap:
     """The tree map of a drive from each pair's observations (None for a failed pair).
 
     ``odometry``: per pair the relative motion from the previous pair, or None (see
-    :func:`stereoloc.tracking.track`).
+    :func:`stereoloc.tracking.track`); ``names``: per pair its image name (default: the
+    observations' ``image``; "" for a failed pair).
     """
     opts = options or MapOptions()
     tracks = track(pairs, odometry=odometry, options=opts.track)
@@ -170,10 +171,12 @@ def build_map(pairs, *, odometry=None, options: MapOptions | None = None) -> Tre
     if merged:
         tracks = replace(tracks2, poses=np.where(np.isfinite(est.poses), est.poses, tracks.poses))
         problem, est = _solve(pairs, tracks, odometry, opts)
-    return _read_map(pairs, tracks, problem, est, opts)
+    if names is None:
+        names = [p.image if p is not None else "" for p in pairs]
+    return _read_map(pairs, tracks, problem, est, opts, list(names))
 
 
-def _read_map(pairs, tracks, problem, est, opts: MapOptions) -> TreeMap:
+def _read_map(pairs, tracks, problem, est, opts: MapOptions, names) -> TreeMap:
     t = problem.n_trees
     n_pairs_seen = np.zeros(t, int)
     first, last = np.full(t, -1), np.full(t, -1)
@@ -200,7 +203,6 @@ def _read_map(pairs, tracks, problem, est, opts: MapOptions) -> TreeMap:
     ok = (n_pairs_seen >= opts.min_pairs) & (near <= opts.confirm_max_m)
     status = np.where(n_pairs_seen < opts.min_pairs, "tentative", np.where(ok, "ok", "far"))
     rows = fit_rows(est.tree_xz, ok, est.poses, ransac_m=opts.rows_ransac_m)
-    names = [p.image if p is not None else "" for p in pairs]
     trees = []
     for j in order:
         c = est.tree_cov[j]

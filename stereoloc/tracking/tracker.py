@@ -76,9 +76,11 @@ def track(pairs, *, odometry=None, options: TrackOptions | None = None) -> Track
     n = len(pairs)
     poses = np.zeros((n, 3))
     status, tree_of = [], []
-    info = np.zeros((0, 2, 2))       # information matrices of the trees (M)
-    vec = np.zeros((0, 2))           # information vectors
-    last_seen = np.zeros(0, int)
+    cap = 64                          # grown by doubling: appending stays O(1) per tree
+    info = np.zeros((cap, 2, 2))      # information matrices of the trees (M)
+    vec = np.zeros((cap, 2))          # information vectors
+    last_seen = np.full(cap, -1)
+    n_trees, lo = 0, 0                # trees [0, lo) are all out of the window
     last_motion = np.zeros(3)
     for i, obs in enumerate(pairs):
         if i == 0:
@@ -94,7 +96,9 @@ def track(pairs, *, odometry=None, options: TrackOptions | None = None) -> Track
             if i > 0:
                 last_motion = relative(poses[i - 1], poses[i])
             continue
-        active = np.nonzero(last_seen >= i - opts.window_pairs)[0] if len(last_seen) else np.zeros(0, int)
+        while lo < n_trees and last_seen[lo] < i - opts.window_pairs:
+            lo += 1
+        active = lo + np.nonzero(last_seen[lo:n_trees] >= i - opts.window_pairs)[0]
         tree_cov = np.linalg.inv(info[active]) if len(active) else np.zeros((0, 2, 2))
         tree_xz = np.einsum("nij,nj->ni", tree_cov, vec[active]) if len(active) else np.zeros((0, 2))
         if i == 0:
@@ -113,11 +117,13 @@ def track(pairs, *, odometry=None, options: TrackOptions | None = None) -> Track
         ids = np.where(which >= 0, active[np.clip(which, 0, None)] if len(active) else -1, -1)
         new = np.nonzero(ids < 0)[0]
         if len(new):
-            start = len(last_seen)
-            ids[new] = start + np.arange(len(new))
-            info = np.concatenate([info, np.zeros((len(new), 2, 2))])
-            vec = np.concatenate([vec, np.zeros((len(new), 2))])
-            last_seen = np.concatenate([last_seen, np.full(len(new), i)])
+            while n_trees + len(new) > cap:
+                cap *= 2
+                info = np.concatenate([info, np.zeros_like(info)])
+                vec = np.concatenate([vec, np.zeros_like(vec)])
+                last_seen = np.concatenate([last_seen, np.full(len(last_seen), -1)])
+            ids[new] = n_trees + np.arange(len(new))
+            n_trees += len(new)
         inv_c = np.linalg.inv(c_M)
         np.add.at(info, ids, inv_c)
         np.add.at(vec, ids, np.einsum("nij,nj->ni", inv_c, q_M))
@@ -125,6 +131,7 @@ def track(pairs, *, odometry=None, options: TrackOptions | None = None) -> Track
         tree_of.append(ids.astype(int))
         if i > 0:
             last_motion = relative(poses[i - 1], poses[i])
+    info, vec, last_seen = info[:n_trees], vec[:n_trees], last_seen[:n_trees]
     tree_xz = np.einsum("nij,nj->ni", np.linalg.inv(info), vec) if len(info) else np.zeros((0, 2))
     return Tracks(poses=poses, motion_status=tuple(status), tree_of=tuple(tree_of), n_trees=len(last_seen),
                   tree_xz=tree_xz)
