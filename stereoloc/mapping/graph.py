@@ -7,7 +7,7 @@ into M by ``Pose2.transformFrom`` exactly as :func:`stereoloc.tracking.motion.ma
 
 Factors, one small named kind each:
 
-- ``PriorFactorPose2`` on ``X(0)``: M is the first pair's ground frame (σ 1e-6).
+- ``PriorFactorPose2`` on ``X(0)``: M is the first pair's ground frame (σ :data:`PRIOR_SIGMA`).
 - ``BearingRangeFactor2D`` per observation: the trunk axis seen from the pair's foot point, its
   bearing σ = σ_t / range and range σ = σ_r from the observation's covariance (the ray model of
   :mod:`stereoloc.tracking.observations`), inflated for the correlation of a tree's repeated
@@ -24,7 +24,12 @@ import numpy as np
 
 from ..errors import ValidationError
 
-__all__ = ["GraphOptions", "MapProblem", "build_graph", "pose2_from_pose", "pose_from_pose2"]
+#: σ (m, m, rad) of the prior that makes M the first pair's frame: tight against every other
+#: σ, loose enough that the information matrix of a kilometre-long drive stays well
+#: conditioned for the Cholesky factorisation (1e-6 made iSAM2 report an indeterminate system)
+PRIOR_SIGMA = 1e-4
+
+__all__ = ["PRIOR_SIGMA", "GraphOptions", "MapProblem", "build_graph", "pose2_from_pose", "pose_from_pose2"]
 
 
 @dataclass(frozen=True)
@@ -129,7 +134,7 @@ def build_graph(pairs, tracks, *, odometry=None, options: GraphOptions | None = 
             np.add.at(n_obs_tree, tracks.tree_of[i][tracks.tree_of[i] >= 0], 1)
     inflate_r = np.sqrt(1.0 + opts.obs_correlation * np.maximum(n_obs_tree - 1, 0))
     inflate_b = np.sqrt(1.0 + opts.bearing_correlation * np.maximum(n_obs_tree - 1, 0))
-    prior = gtsam.noiseModel.Diagonal.Sigmas(np.full(3, 1e-6))
+    prior = gtsam.noiseModel.Diagonal.Sigmas(np.full(3, PRIOR_SIGMA))
     weak = gtsam.noiseModel.Diagonal.Sigmas(np.array([opts.weak_sigma_m, opts.weak_sigma_m,
                                                       np.radians(opts.weak_sigma_deg)]))
     factors, values = [], []

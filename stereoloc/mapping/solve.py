@@ -49,6 +49,26 @@ class MapEstimate:
     tree_cov: np.ndarray
 
 
+def _reanchored(values, isam, problem: MapProblem, prev):
+    """The new variables' initial values moved rigidly so the previous pose's initial value
+    becomes iSAM2's current estimate of it: over a long drive the tracker's and the
+    optimiser's poses drift apart by metres, and a tree initialised metres off its
+    observation would be linearised where the robust kernel gives it no weight."""
+    import gtsam
+
+    if prev is None:
+        return values
+    key = int(problem.pose_keys[prev])
+    C = isam.calculateEstimatePose2(key).compose(problem.values[prev].atPose2(key).inverse())
+    out = gtsam.Values()
+    for k in values.keys():
+        if gtsam.Symbol(k).chr() == ord("x"):
+            out.insert(k, C.compose(values.atPose2(k)))
+        else:
+            out.insert(k, C.transformFrom(values.atPoint2(k)))
+    return out
+
+
 def solve(problem: MapProblem, *, method: str = "isam2", extra_updates: int = 2, polish: int = 3) -> Solution:
     """Optimise ``problem``; ``extra_updates`` empty iSAM2 updates at the end let the last
     relinearisations settle; ``polish``: at most that many batch Levenberg-Marquardt iterations
@@ -63,10 +83,14 @@ def solve(problem: MapProblem, *, method: str = "isam2", extra_updates: int = 2,
         # moves of old variables kept re-eliminating the tree from the start of the drive.
         params.setRelinearizeThreshold(0.1)
         params.relinearizeSkip = 10
+        params.setFactorization("QR")       # Cholesky reported indeterminate systems on kilometre drives
         isam = gtsam.ISAM2(params)
-        for g, v in zip(problem.factors, problem.values):
+        prev = None
+        for i, (g, v) in enumerate(zip(problem.factors, problem.values)):
             if g.size() or v.size():
-                isam.update(g, v)
+                isam.update(g, _reanchored(v, isam, problem, prev))
+            if problem.pose_keys[i]:
+                prev = i
         for _ in range(extra_updates):
             isam.update()
         values = isam.calculateEstimate()
