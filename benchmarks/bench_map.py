@@ -61,9 +61,10 @@ def render_drive_dir(out: Path, name: str, seed: int, n: int, size=None, ext=".p
         p = seq[0]
         stem = f"{fp.frame:06d}"
         # JPEG in the files: the speed run decodes what a camera logger writes
-        write_image(out / "pairs" / f"{stem}_left{ext}", p.left, **({"quality": jpeg_quality} if jpeg_quality else {}))
-        write_image(out / "pairs" / f"{stem}_right{ext}", p.right, **({"quality": jpeg_quality} if jpeg_quality else {}))
-        write_voc(out / "boxes" / f"{stem}_left.xml", p.labelled_boxes(), image_size=p.rig.image_size)
+        write_image(out / "pairs" / f"{stem}_left{ext}", p.left)      # JPEG: OpenCV quality 95
+        write_image(out / "pairs" / f"{stem}_right{ext}", p.right)
+        write_voc(out / "boxes" / f"{stem}_left.xml", p.labelled_boxes(), image_path=out / "pairs" / f"{stem}_left{ext}",
+                  image_size=p.rig.image_size)
         names.append(f"{stem}_left{ext}")
         seen.append(";".join(f"{t.id}:{t.distance_m:.3f}" for t in p.labelled_truth()))
         if fp.frame == 0:
@@ -142,9 +143,32 @@ def _cli(args, env):
     return took
 
 
-def speed(quick: bool):
-    n = 60 if quick else 200
-    drive = render_drive_dir(CACHE / f"speed_level_51_{n}_jpg", "level", 51, n, ext=".jpg", jpeg_quality=92)
+def jpeg_copy(src: Path, dst: Path, quality: int = 92) -> Path:
+    """A JPEG copy of a rendered drive folder (same boxes, rig and truth)."""
+    import shutil
+
+    import cv2
+
+    if (dst / "done").exists():
+        return dst
+    (dst / "pairs").mkdir(parents=True, exist_ok=True)
+    for f in sorted((src / "pairs").glob("*.png")):
+        img = cv2.imread(str(f), cv2.IMREAD_UNCHANGED)
+        cv2.imwrite(str(dst / "pairs" / (f.stem + ".jpg")), img, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    shutil.copytree(src / "boxes", dst / "boxes", dirs_exist_ok=True)
+    for name in ("rig.yaml", "trees_truth.csv", "trajectory_truth.csv", "seen.txt"):
+        shutil.copyfile(src / name, dst / name)
+    (dst / "done").write_text("ok\n")
+    return dst
+
+
+def speed(quick: bool, n: int | None = None):
+    n = n or (60 if quick else 200)
+    acc = CACHE / f"acc_level_41_{n}"
+    if (acc / "done").exists():          # the accuracy drive of the same length, as JPEG
+        drive = jpeg_copy(acc, CACHE / f"speed_level_41_{n}_jpg")
+    else:
+        drive = render_drive_dir(CACHE / f"speed_level_51_{n}_jpg", "level", 51, n, ext=".jpg", jpeg_quality=92)
     one = CACHE / "speed_one"
     (one / "pairs").mkdir(parents=True, exist_ok=True)
     (one / "boxes").mkdir(parents=True, exist_ok=True)
@@ -256,11 +280,15 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--only", nargs="*", default=None, choices=("accuracy", "speed", "graph"))
+    ap.add_argument("--speed-pairs", type=int, default=None, help="length of the speed drive (default 200)")
     args = ap.parse_args(argv)
     parts = args.only or ["graph", "accuracy", "speed"]
     print("## Orchard map (bench_map)\n")
     for p in parts:
-        {"accuracy": accuracy, "speed": speed, "graph": graph}[p](args.quick)
+        if p == "speed":
+            speed(args.quick, args.speed_pairs)
+        else:
+            {"accuracy": accuracy, "graph": graph}[p](args.quick)
     return 0
 
 
