@@ -8,8 +8,9 @@
    and +-3 deg, exact boxes, no odometry; a level camera at 1.0 m and a camera at 1.2 m pitched
    4 deg and rolled 1.5 deg in low light (mount given); seeds 41, 42 (not tuned on). The
    Done-when figures of :func:`stereoloc.sim.sequence.score_drive`.
-2. Speed: a 200-pair level drive at 1280x720 written as JPEG (quality 92) with VOC boxes,
-   rendered once and cached in ``benchmarks/.cache/``; ``stereoloc map`` run as a subprocess,
+2. Speed: a 200-pair level drive at 1280x720 written as JPEG with VOC boxes,
+   rendered once and cached in ``benchmarks/.cache/`` (or a JPEG copy of the accuracy drive
+   of the same length, ``--speed-pairs N``); ``stereoloc map`` run as a subprocess,
    the start-up (a 1-pair drive, same command) measured separately and taken out. Baseline in
    the same run: ``stereoloc locate`` on the same pairs (the per-pair work without the map).
 3. Graph: synthetic drives with 100, 500 and 2,000 trees (two rows, 1.6 m planting, a pair
