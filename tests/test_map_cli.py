@@ -1,6 +1,5 @@
 """``stereoloc map`` and ``sim sequence --step-m`` end to end, and the map files' round trips."""
 import csv
-import json
 import math
 import shutil
 

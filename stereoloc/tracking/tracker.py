@@ -16,7 +16,6 @@ import numpy as np
 
 from .association import associate
 from .motion import compose, estimate_motion, map_from_local, relative, rotation
-from .observations import PairObservations
 
 __all__ = ["TrackOptions", "Tracks", "track"]
 
