@@ -145,11 +145,12 @@ def test_report_files(planted_result, tmp_path):
 
     from stereoloc.io.calibreport import REPORT_FILES, save_calibrated_rig, write_calibration_report
     from stereoloc.io.rig import load_rig
+    from stereoloc.plots.calibration import calibration_figures
 
     size = planted_result.image_size
     left = np.full((size.height, size.width), 120, np.uint8)
-    written = write_calibration_report(planted_result, tmp_path, unpaired=["lonely.png"],
-                                       example_pair=(left, left.copy()))
+    figures = calibration_figures(planted_result, (left, left.copy()))
+    written = write_calibration_report(planted_result, tmp_path, unpaired=["lonely.png"], figures=figures)
     assert sorted(p.name for p in written) == sorted(REPORT_FILES)
     rep = json.loads((tmp_path / "report.json").read_text())
     assert rep["views_used"] == 20 and len(rep["views_rejected"]) == 3
@@ -271,6 +272,36 @@ def test_bad_options_raise(seed_views):
         calibrate_stereo(seed_views, BOARDS["seed"], distortion="fisheye")
     with pytest.raises(ValidationError):
         calibrate_stereo(seed_views, BOARDS["seed"], min_pairs=2)
+    with pytest.raises(ValidationError, match="refinement"):
+        calibrate_stereo(seed_views, BOARDS["seed"], refinement="magic")
+    with pytest.raises(ValidationError, match="depth_target_pct"):
+        calibrate_stereo(seed_views, BOARDS["seed"], depth_target_pct=0.0)
+
+
+def test_depth_uncertainty_decides_the_verdict_against_the_target(seed_views):
+    # the same views: a target far below what 20 views give is flagged with what to add, a
+    # generous one is not
+    strict = calibrate_stereo(seed_views, BOARDS["seed"], depth_target_pct=1e-4)
+    loose = calibrate_stereo(seed_views, BOARDS["seed"], depth_target_pct=100.0)
+    assert np.isfinite(strict.depth_std_pct) and strict.depth_std_pct == pytest.approx(loose.depth_std_pct)
+    assert strict.verdict == "poor" and any("depth error" in r and "add" in r for r in strict.reasons)
+    assert not any("depth error" in r for r in loose.reasons)
+
+
+def test_jackknife_checks_the_solver_sigmas(seed_result, truth):
+    # synthetic corners with independent noise: the solver's covariance is right, so the
+    # jackknife agrees with it within its own sampling error (8 groups: a factor ~2), and the
+    # reported figure is the larger of the two with the lens-model term (k1k2 vs k3 free) added
+    res = seed_result
+    for k in ("fx_left", "cx_left", "fy_right", "cy_right"):
+        s, j = res.param_std_solver[k], res.param_std_jackknife[k]
+        assert 0.3 < j / s < 3.0, (k, s, j)
+        assert res.param_std[k] == pytest.approx(np.hypot(max(s, j), res.param_std_model.get(k, 0.0)), rel=1e-12)
+    assert res.param_std["baseline_m"] == pytest.approx(
+        np.hypot(res.param_std_jackknife["baseline_m"], res.param_std_model.get("baseline_m", 0.0)), rel=1e-12)
+    e = rig_errors(res.rig, truth)
+    assert e["baseline"] * truth.baseline_m <= 3 * res.param_std["baseline_m"]
+    assert e["rotation_deg"] <= 3 * res.param_std["rotation_deg"]
 
 
 def test_degenerate_views_raise_calibration_error(seed_views):
