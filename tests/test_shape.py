@@ -16,7 +16,6 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-import pytest
 
 import stereoloc
 
@@ -28,13 +27,9 @@ MAX_FUNCTION_LINES = 100
 #: Offenders today in files this branch does not own, with the owner who splits them; the
 #: coordinator removes each entry once the split is merged. An entry that no longer offends
 #: fails the test (so the list only shrinks).
-KNOWN_LONG_MODULES = {
-    "calibration.py": "13b (becomes calibration/: solve.py + quality.py)",
-}
+KNOWN_LONG_MODULES: dict[str, str] = {}
 KNOWN_LONG_FUNCTIONS = {
-    ("calibration.py", "calibrate_stereo"): "13b (calibration/ split)",
-    ("cli/calibrate.py", "run"): "13b",
-    ("detectors/stereo_finder.py", "find_trunks"): "13loc",
+    ("detectors/stereo_finder.py", "find_trunks"): "13loc (135 lines)",
 }
 
 
@@ -96,8 +91,7 @@ def test_no_function_over_the_limit():
     assert not stale, f"no longer over the limit: remove from KNOWN_LONG_FUNCTIONS: {stale}"
 
 
-@pytest.mark.parametrize("limit", [MAX_MODULE_LINES, MAX_FUNCTION_LINES])
-def test_the_allow_lists_only_name_real_files(limit):
-    names = KNOWN_LONG_MODULES if limit == MAX_MODULE_LINES else {f for f, _ in KNOWN_LONG_FUNCTIONS}
-    missing = [f for f in names if not (PKG / f).is_file()]
+def test_the_allow_lists_only_name_real_files():
+    names = set(KNOWN_LONG_MODULES) | {f for f, _ in KNOWN_LONG_FUNCTIONS}
+    missing = sorted(f for f in names if not (PKG / f).is_file())
     assert not missing, f"allow-list names files that do not exist: {missing}"
