@@ -1,4 +1,4 @@
-"""Positioning errors against surveyed ground truth: matching, per-trunk errors, summaries.
+"""Positioning errors against surveyed ground truth: per-trunk errors, summaries, distance bins.
 
 The report answers "how far off are the trunk positions?" the way field papers publish it
 (matched distance, actual distance, error %, x and z, a mean "inaccuracy" row) and in forms

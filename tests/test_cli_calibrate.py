@@ -54,7 +54,7 @@ def test_calibrate_real_set_writes_rig_and_report(cli, shared_data, tmp_path):
     assert abs(rep["square_size_measured_m"] / 0.025 - 1) <= SQUARE_TOL
     # loose agreement with OpenCV's own reference (left_intrinsics.yml: fx = 535.9, cx = 342.3)
     # and the README's plain OpenCV run (baseline about 3.34 squares)
-    assert rig.left.fx == pytest.approx(535.9, rel=0.01) and rig.left.cx == pytest.approx(342.3, abs=3)
+    assert rig.left.fx_px == pytest.approx(535.9, rel=0.01) and rig.left.cx_px == pytest.approx(342.3, abs=3)
     assert rig.baseline_m / 0.025 == pytest.approx(3.34, rel=0.02)
     assert rep["epipolar_rms_px"] < 0.3
     # the corner refinement was chosen on these views, and said so
