@@ -88,12 +88,26 @@ def _bag_sources(args):
 
 
 def _sources(args):
-    from .locate import _iter_sources
+    """``(name, load)`` per pair in time order; ``load()`` -> ``(left, right, left_path or None)``."""
+    from .locate import _batch_items, _video_frames
 
     if args.bag:
         return _bag_sources(args)
     ns = argparse.Namespace(left=None, right=None, pairs=args.pairs, sbs=args.sbs)
-    return _iter_sources(ns)
+    items = _batch_items(ns)
+    if items is None:                       # a side-by-side video, decoded frame by frame
+        return ((name, (lambda l=left, r=right: (l, r, None))) for name, left, right in _video_frames(args.sbs))
+    return ((name, (lambda lp=lp, rp=rp: _load_item(lp, rp))) for name, lp, rp in items)
+
+
+def _load_item(lp, rp):
+    from ..io.images import read_image
+    from ..io.pairs import split_sbs
+
+    if rp is None:
+        left, right = split_sbs(read_image(lp))
+        return left, right, None
+    return read_image(lp), read_image(rp), Path(lp)
 
 
 def _boxes_for(args, boxes_path, name, left, left_path, rig):
