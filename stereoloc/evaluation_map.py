@@ -324,7 +324,12 @@ def se2_fit(src_xz: np.ndarray, dst_xz: np.ndarray, weights: np.ndarray | None =
     return T
 
 
+# In the alignment helpers below, ``T`` is one 3x3 ``T2_map_survey`` (a survey (x, z) -> the map's
+# frame, as Alignment.T2_map_survey), ``Ts`` an (H, 3, 3) stack of candidate ones; ``S`` and ``M``
+# are the survey's and the map's (N, 2) tree positions in metres. The short names keep the
+# batched array expressions readable.
 def _apply(T: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """``p`` (N, 2) moved by the 2D transform ``T`` (3, 3)."""
     return p @ T[:2, :2].T + T[:2, 2]
 
 
