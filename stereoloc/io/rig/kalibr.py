@@ -52,10 +52,11 @@ def read_kalibr_rig(path: str | os.PathLike, *, cams: tuple[str, str] = ("cam0",
             raise reraise(e, p, {f"{name}.K": f"{key}.intrinsics", f"{name}.dist": f"{key}.distortion_coeffs"}) from None
     if "T_cn_cnm1" not in d[cams[1]]:
         raise FileFormatError("missing", source=p, field=f"{cams[1]}.T_cn_cnm1")
-    T = num_array(d[cams[1]]["T_cn_cnm1"], (4, 4), field=f"{cams[1]}.T_cn_cnm1", source=p)
-    R = rotation_from_file(T[:3, :3], field=f"{cams[1]}.T_cn_cnm1", source=p)
+    # Kalibr's T_cn_cnm1 maps cam0 (left) points into cam1 (right): our T_right_left
+    T_right_left = num_array(d[cams[1]]["T_cn_cnm1"], (4, 4), field=f"{cams[1]}.T_cn_cnm1", source=p)
+    R_right_left = rotation_from_file(T_right_left[:3, :3], field=f"{cams[1]}.T_cn_cnm1", source=p)
     try:
-        return StereoRig(out[0], out[1], T_from_Rt(R, T[:3, 3]))
+        return StereoRig(out[0], out[1], T_from_Rt(R_right_left, T_right_left[:3, 3]))
     except ValidationError as e:
         raise reraise(e, p, {"T_right_left.t": f"{cams[1]}.T_cn_cnm1", "image_size": f"{cams[1]}.resolution"}) from None
 
