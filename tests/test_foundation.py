@@ -195,3 +195,24 @@ def test_cli_maps_a_bare_os_error_to_one_line(monkeypatch, capsys):
     assert cli_main.main([]) == 2
     err = capsys.readouterr().err.strip()
     assert err == "stereoloc: error: /no/such/out.csv: Permission denied"
+
+
+def test_deprecated_names_still_work():
+    """The names renamed in 0.2.0 (CHANGELOG.md) are aliases of the new ones until 0.3.0."""
+    from stereoloc import frames, navline
+    from stereoloc.rig import CameraModel, Mount
+    from stereoloc.sim import CameraPose, RenderedTrunk, TrunkTruth
+
+    assert frames.T_ground_cam_from_mount is frames.T_G_cam_from_mount
+    assert frames.R_ground_cam_from_mount is frames.R_G_cam_from_mount
+    assert frames.mount_from_R_ground_cam is frames.mount_from_R_G_cam
+    assert frames.T_alley_ground is frames.T_alley_G and frames.T2_alley_ground is frames.T2_alley_G
+    assert navline.T2_alley_ground is frames.T2_alley_G
+    assert TrunkTruth is RenderedTrunk
+    m = Mount(1.1, 4.0, -2.0)
+    assert np.array_equal(m.T_ground_cam(), m.T_G_cam())
+    pose = CameraPose(1.1, 4.0, -2.0, 3.0, 0.2)
+    assert np.array_equal(pose.T_ground_cam(), pose.T_G_cam())
+    assert np.array_equal(pose.T_alley_ground(), pose.T_alley_G())
+    cam = CameraModel([[700.0, 0.0, 319.5], [0.0, 710.0, 239.5], [0.0, 0.0, 1.0]], [0.0] * 5, (640, 480))
+    assert (cam.fx, cam.fy, cam.cx, cam.cy) == (cam.fx_px, cam.fy_px, cam.cx_px, cam.cy_px) == (700, 710, 319.5, 239.5)
