@@ -87,13 +87,13 @@ class Detection:
         return self.xmax < self.xmin or self.ymax < self.ymin
 
     def clipped(self, width: int, height: int) -> tuple["Detection", bool]:
-        """The box clipped to a ``width`` x ``height`` image, and whether it was clipped."""
+        """The box clipped to a ``width`` x ``height`` image (pixels), and whether it was clipped."""
         x0, y0 = max(self.xmin, 0.0), max(self.ymin, 0.0)
         x1, y1 = min(self.xmax, width - 1.0), min(self.ymax, height - 1.0)
         changed = (x0, y0, x1, y1) != (self.xmin, self.ymin, self.xmax, self.ymax)
         return self.replace(xmin=x0, ymin=y0, xmax=x1, ymax=y1), changed
 
     def is_outside(self, width: int, height: int) -> bool:
-        """True when no pixel of the box lies in a ``width`` x ``height`` image."""
+        """True when no pixel of the box lies in a ``width`` x ``height`` image (pixels)."""
         return (self.xmax < -0.5 or self.ymax < -0.5 or self.xmin > width - 0.5
                 or self.ymin > height - 0.5)
