@@ -24,8 +24,8 @@ NOISE_PX = 0.1
 def rig_errors(est: StereoRig, truth: StereoRig) -> dict[str, float]:
     e = {"focal": 0.0, "principal_px": 0.0}
     for a, b in ((est.left, truth.left), (est.right, truth.right)):
-        e["focal"] = max(e["focal"], abs(a.fx / b.fx - 1), abs(a.fy / b.fy - 1))
-        e["principal_px"] = max(e["principal_px"], abs(a.cx - b.cx), abs(a.cy - b.cy))
+        e["focal"] = max(e["focal"], abs(a.fx_px / b.fx_px - 1), abs(a.fy_px / b.fy_px - 1))
+        e["principal_px"] = max(e["principal_px"], abs(a.cx_px - b.cx_px), abs(a.cy_px - b.cy_px))
     e["baseline"] = abs(est.baseline_m / truth.baseline_m - 1)
     e["rotation_deg"] = rotation_error_deg(est.R_right_left, truth.R_right_left)
     return e

@@ -38,8 +38,8 @@ def _detect(views, board, names=None):
 def _assert_recovers(est, truth):
     tol_px = PRINCIPAL_TOL_PX_AT_1280 * truth.image_size.width / 1280
     for a, b in ((est.left, truth.left), (est.right, truth.right)):
-        assert abs(a.fx / b.fx - 1) <= FOCAL_TOL and abs(a.fy / b.fy - 1) <= FOCAL_TOL, (a.K, b.K)
-        assert abs(a.cx - b.cx) <= tol_px and abs(a.cy - b.cy) <= tol_px, (a.K, b.K)
+        assert abs(a.fx_px / b.fx_px - 1) <= FOCAL_TOL and abs(a.fy_px / b.fy_px - 1) <= FOCAL_TOL, (a.K, b.K)
+        assert abs(a.cx_px - b.cx_px) <= tol_px and abs(a.cy_px - b.cy_px) <= tol_px, (a.K, b.K)
     assert abs(est.baseline_m / truth.baseline_m - 1) <= BASELINE_TOL, (est.baseline_m, truth.baseline_m)
     assert rotation_error_deg(est.R_right_left, truth.R_right_left) <= ROTATION_TOL_DEG
 

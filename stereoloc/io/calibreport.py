@@ -50,7 +50,7 @@ def report_dict(cal, *, unpaired: Sequence[str] = (), inputs: dict[str, Any] | N
     cams = {}
     for name in ("left", "right"):
         c = getattr(rig, name)
-        cams[name] = {"fx_px": c.fx, "fy_px": c.fy, "cx_px": c.cx, "cy_px": c.cy,
+        cams[name] = {"fx_px": c.fx_px, "fy_px": c.fy_px, "cx_px": c.cx_px, "cy_px": c.cy_px,
                       "distortion_model": c.distortion_model, "dist": c.dist.tolist()}
     return {
         "rms_left_px": cal.rms_left_px,
@@ -154,8 +154,8 @@ def _markdown(cal, d: dict[str, Any], figures: Sequence[str]) -> str:
     rows = []
     for name in ("left", "right"):
         c = getattr(rig, name)
-        rows.append((name, f"{c.fx:.2f} ± {_std(cal, 'fx_' + name, '.2f')}", f"{c.fy:.2f} ± {_std(cal, 'fy_' + name, '.2f')}",
-                     f"{c.cx:.2f} ± {_std(cal, 'cx_' + name, '.2f')}", f"{c.cy:.2f} ± {_std(cal, 'cy_' + name, '.2f')}",
+        rows.append((name, f"{c.fx_px:.2f} ± {_std(cal, 'fx_' + name, '.2f')}", f"{c.fy_px:.2f} ± {_std(cal, 'fy_' + name, '.2f')}",
+                     f"{c.cx_px:.2f} ± {_std(cal, 'cx_' + name, '.2f')}", f"{c.cy_px:.2f} ± {_std(cal, 'cy_' + name, '.2f')}",
                      "[" + ", ".join(f"{x:.5f}" for x in c.dist) + "]"))
     lines += [_md_table(("camera", "fx [px]", "fy [px]", "cx [px]", "cy [px]", "dist (OpenCV order)"), rows), ""]
     if cal.model_selection:

@@ -243,7 +243,7 @@ def _sample_pose(rig: StereoRig, board: Board, rng, partial: bool, distance_m=No
     outline = _outline(board)
     for _ in range(4000):
         frac = rng.uniform(0.3, 0.75) if not partial else rng.uniform(0.45, 1.0)
-        Z = cam.fx * bw / (frac * W) if distance_m is None else rng.uniform(*distance_m)
+        Z = cam.fx_px * bw / (frac * W) if distance_m is None else rng.uniform(*distance_m)
         if not BOARD_DISTANCE_M[0] <= Z <= BOARD_DISTANCE_M[1]:
             continue
         # board centre anywhere in the image, the corners included
@@ -255,15 +255,15 @@ def _sample_pose(rig: StereoRig, board: Board, rng, partial: bool, distance_m=No
         axis = rng.uniform(0, 2 * np.pi)
         R = rot_z(rng.uniform(-25, 25)) @ rot_x(tilt * np.cos(axis)) @ rot_y(tilt * np.sin(axis))
         t = centre - R @ centre_board
-        T = T_from_Rt(R, t)
+        T_left_board = T_from_Rt(R, t)
         # the printed side faces the camera (board z points away from it)
         if (R[:, 2] @ (centre / np.linalg.norm(centre))) < 0.25:
             continue
-        T_r = rig.T_right_left @ T
+        T_right_board = rig.T_right_left @ T_left_board
         ok = True
         n_in = []
-        for cam_i, Tc in ((rig.left, T), (rig.right, T_r)):
-            uv, p = _project(cam_i, Tc, obj)
+        for cam_i, T_cam_board in ((rig.left, T_left_board), (rig.right, T_right_board)):
+            uv, p = _project(cam_i, T_cam_board, obj)
             if np.any(p[:, 2] < 0.2):
                 ok = False
                 break
@@ -271,8 +271,8 @@ def _sample_pose(rig: StereoRig, board: Board, rng, partial: bool, distance_m=No
             if partial:
                 n_in.append(inside.mean())
             else:
-                uvo, _ = _project(cam_i, Tc, outline)
-                uvc = cam_i.project(transform_points(Tc, obj))
+                uvo, _ = _project(cam_i, T_cam_board, outline)
+                uvc = cam_i.project(transform_points(T_cam_board, obj))
                 if not np.all(np.isfinite(uvo[:, 0])) or not inside.all():
                     ok = False
                     break
@@ -285,7 +285,7 @@ def _sample_pose(rig: StereoRig, board: Board, rng, partial: bool, distance_m=No
             continue
         if partial and not (0.3 <= min(n_in) and min(n_in) < 0.97 or rng.uniform() < 0.3 and min(n_in) >= 0.3):
             continue
-        return T
+        return T_left_board
     raise ValidationError("could not place the board in both views (board too large for the rig?)",
                           field="board")
 
@@ -355,15 +355,15 @@ def calibration_views(rig: StereoRig, board: Board, n_views: int, *, seed: int, 
     light, sensors = _look_sensors(look)
     views = []
     for k in range(int(n_views)):
-        T = _sample_pose(rig, board, rng, partial, None if look is None else look.distance_m)
-        cl, _ = _project(rig.left, T, obj)
-        cr, _ = _project(rig.right, rig.T_right_left @ T, obj)
+        T_left_board = _sample_pose(rig, board, rng, partial, None if look is None else look.distance_m)
+        cl, _ = _project(rig.left, T_left_board, obj)
+        cr, _ = _project(rig.right, rig.T_right_left @ T_left_board, obj)
         scale = float(rng.uniform(0.55, 1.35)) if light_variation else 1.0
         az = float(rng.uniform(-180, 180)) if light_variation else 30.0
         nseed = int(rng.integers(0, 2**31 - 1))
         left = right = None
         if images:
-            T_alley_board = T_alley_left @ T
+            T_alley_board = T_alley_left @ T_left_board
             wall_R = np.eye(3)
             wall_c = np.array([0.0, -CAMERA_HEIGHT_M, WALL_DISTANCE_M])
             items = [dict(geom=rd.GEOM_RECT, mat=rd.MAT_BOARD, c=T_alley_board[:3, 3], s=(0, 0, 0),
@@ -390,5 +390,5 @@ def calibration_views(rig: StereoRig, board: Board, n_views: int, *, seed: int, 
                                      jpeg_quality=None if look is None else look.jpeg_quality))
             left, right = out
         views.append(CalibView(left=left, right=right, corners_left=cl, corners_right=cr, ids=ids.copy(),
-                               T_left_board=T, light_scale=scale))
+                               T_left_board=T_left_board, light_scale=scale))
     return views
