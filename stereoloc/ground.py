@@ -16,6 +16,7 @@ the ground below the left optical centre, x right, y down, z forward along the h
 """
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -224,19 +225,33 @@ def ground_for_pair(rect, left: np.ndarray, right: np.ndarray, *, mount: Mount |
 
 def ground_ray_check(rect, ground: GroundModel, uc_px, d_front_px, d_ground_px, sigma_d_px, *,
                      box_sigma_px: float, ground_sigma_m: float, min_trunks: int,
-                     model_min: int, chi: float) -> list[tuple[float, bool]]:
+                     model_min: int, chi: float, inlier_chi: float = 3.0,
+                     inlier_floor_px: float = 0.1) -> list[tuple[float, bool]]:
     """Consistency of a pair's measured contacts with the ground (``locate``'s ground-ray check).
 
     Each trunk's front-surface disparity ``d_front_px`` is compared with ``d_ground_px``, the
     disparity where its contact pixel's ray meets the ground. What the pair's trunks share is a
     ground-frame error, not a measurement error: a pitch error of the mount or vehicle shifts
     every ground disparity alike, a roll error tilts the shift across the image, a height error
-    scales it. With ``model_min`` trunks or more all three are fitted (robustly), else only the
-    common shift; with fewer than ``min_trunks`` usable trunks nothing is checked. The part of a
-    trunk's remaining difference ``r`` not explained by the ground ray's own uncertainty
-    ``sigma_p`` (box bottom ``box_sigma_px``, ground height irregularity ``ground_sigma_m``) is
-    taken as evidence of the measurement's error: ``sigma_d^2 = max(sigma_d^2, r^2 - sigma_p^2)``,
-    when ``r^2`` exceeds ``chi^2`` combined variances.
+    scales it. That shared error is estimated robustly and each trunk is judged against the
+    OTHERS only (leave-one-out), so one trunk's verdict does not depend on its own residual, and
+    a false or biased box among the others (a truncated box, a finder's box whose bottom is off)
+    cannot move it:
+
+    1. hypotheses from minimal sets: the residual of each trunk (common shift) and, with
+       ``model_min`` trunks or more, the shift/tilt/scale through every three trunks;
+    2. for trunk k, the hypothesis with the largest consensus among the other trunks (residual
+       within ``inlier_chi`` combined standard deviations, ``inlier_floor_px`` at least), built
+       without k, is refitted by weighted least squares on that consensus set;
+    3. the consensus must hold at least half of the other trunks and ``min_trunks - 1`` of them
+       (a breakdown point of 50 %): the full model falls back to the shift, and without enough
+       support trunk k is not checked.
+
+    The part of trunk k's difference ``r`` from the prediction not explained by the ground ray's
+    own uncertainty ``sigma_p`` (box bottom ``box_sigma_px``, ground height irregularity
+    ``ground_sigma_m``, the prediction's variance) is taken as evidence of the measurement's
+    error: ``sigma_d^2 = max(sigma_d^2, r^2 - sigma_p^2)``, when ``r^2`` exceeds ``chi^2``
+    combined variances. With fewer than ``min_trunks`` usable trunks nothing is checked.
 
     (Re-matching such a trunk with the search limited near the ground ray's disparity was
     tried: the sub-pixel alignment returns to the same optimum, so the disagreement is a biased
@@ -255,43 +270,123 @@ def ground_ray_check(rect, ground: GroundModel, uc_px, d_front_px, d_ground_px, 
     list of (sigma_d_px, mismatch), one per trunk: the (possibly inflated) standard deviation
     and whether it was inflated.
     """
-    res = [float(df) - float(dg) if math.isfinite(dg) else math.nan
-           for df, dg in zip(d_front_px, d_ground_px)]
     out = [(float(s), False) for s in sigma_d_px]
-    idx = [k for k, r in enumerate(res) if math.isfinite(r)]
-    if len(idx) < max(1, min_trunks):
+    idx = [k for k, (df, dg) in enumerate(zip(d_front_px, d_ground_px))
+           if math.isfinite(dg) and math.isfinite(df)]
+    n = len(idx)
+    if n < max(1, min_trunks) or n < 2:
         return out
-    rr = np.array([res[k] for k in idx])
-    if len(idx) >= model_min:
-        X = np.array([[1.0, (uc_px[k] - rect.cx_px) / rect.fx_px, d_ground_px[k] + rect.doffs_px]
-                      for k in idx])
-    else:
-        X = np.ones((len(idx), 1))
-    model = dict(zip(idx, (X @ _robust_lstsq(X, rr)).tolist()))
+    r = np.array([float(d_front_px[k]) - float(d_ground_px[k]) for k in idx])
+    dg = np.array([float(d_ground_px[k]) for k in idx]) + rect.doffs_px
+    s_d = np.array([out[k][0] for k in idx])
     h = max(float(ground.height_m), 1e-3)
     s_box = rect.fB_px_m / h * box_sigma_px / rect.fy_px
-    for k in idx:
-        r = res[k] - model[k]
-        s_d = out[k][0]
-        s_p2 = s_box ** 2 + ((d_ground_px[k] + rect.doffs_px) * ground_sigma_m / h) ** 2
-        excess = r * r - s_p2
-        if r * r > chi ** 2 * (s_p2 + s_d ** 2) and excess > s_d ** 2:
+    s_p2 = s_box ** 2 + (dg * ground_sigma_m / h) ** 2
+    var = s_p2 + s_d ** 2
+    tol = np.maximum(inlier_chi * np.sqrt(var), inlier_floor_px)
+    X = np.column_stack([np.ones(n), (np.array([uc_px[k] for k in idx]) - rect.cx_px) / rect.fx_px, dg])
+    # the prior on the shared error (zero mean): pitch and roll of the mount known to
+    # ``_PRIOR_ANGLE_DEG``, its height to ``_PRIOR_HEIGHT_REL``; it keeps a fit through a few
+    # trunks from extrapolating a tilt or scale the data do not support
+    a_sd = rect.fB_px_m / h * math.radians(_PRIOR_ANGLE_DEG)
+    prior = 1.0 / np.array([a_sd, a_sd, _PRIOR_HEIGHT_REL]) ** 2
+    shift = _consensus(X[:, :1], r, tol, n_min=1)
+    full = _consensus(X, r, tol, n_min=3) if n >= model_min else None
+    need_min = max(1, min_trunks - 1)
+    for i, k in enumerate(idx):
+        need = max(need_min, 2, n // 2)            # n // 2 = ceil((n - 1) / 2): half the others
+        pred = _leave_one_out(*shift, r, var, i, need, prior[:1])
+        if full is not None:
+            pf = _leave_one_out(*full, r, var, i, max(need, 4), prior)
+            # tilt and scale only where they explain the others better than a shift alone by
+            # more than they cost (Akaike: a chi-square drop of 2 per parameter)
+            if pf is not None and (pred is None or _chi2_drop(X, r, var, pf[2]) > _CHI2_DROP_MIN):
+                pred = pf
+        if pred is None:
+            continue
+        e, v_pred = r[i] - pred[0], pred[1]
+        s_p2k = s_p2[i] + v_pred
+        excess = e * e - s_p2k
+        if e * e > chi ** 2 * (s_p2k + s_d[i] ** 2) and excess > s_d[i] ** 2:
             out[k] = (math.sqrt(excess), True)
     return out
 
 
-def _robust_lstsq(X: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Least squares ``X b ~ y`` refitted once without the points beyond 3 robust standard
-    deviations (0.05 px at least); with a single column, the median."""
-    if X.shape[1] == 1:
-        return np.array([_median(y)])
-    b = np.linalg.lstsq(X, y, rcond=None)[0]
-    e = y - X @ b
-    s = 1.4826 * _median(np.abs(e - _median(e)))
-    keep = np.abs(e) <= max(3.0 * s, 0.05)
-    if keep.sum() >= X.shape[1] + 2:
-        b = np.linalg.lstsq(X[keep], y[keep], rcond=None)[0]
-    return b
+_MAX_HYPOTHESES = 2000
+
+
+def _consensus(X: np.ndarray, y: np.ndarray, tol: np.ndarray, *, n_min: int):
+    """Hypotheses of ``X b = y`` through every minimal set of ``n_min`` rows (at most
+    ``_MAX_HYPOTHESES``, drawn with a fixed seed beyond that): ``(X, inliers (H, n) bool,
+    members (H, n) bool)``, a row an inlier of a hypothesis when its residual is within ``tol``."""
+    n, p = X.shape
+    if n_min == 1:
+        b = y[:, None] / X[:, :1]                              # (H=n, 1)
+        member = np.eye(n, dtype=bool)
+    else:
+        sets = np.array(list(itertools.combinations(range(n), n_min)))
+        if len(sets) > _MAX_HYPOTHESES:
+            sets = sets[np.random.default_rng(0).choice(len(sets), _MAX_HYPOTHESES, replace=False)]
+        A = X[sets]                                             # (H, 3, 3)
+        det = np.linalg.det(A)
+        good = np.abs(det) > 1e-9 * np.prod(np.abs(A).max(axis=1) + 1e-12, axis=1)
+        sets, A = sets[good], A[good]
+        if not len(sets):
+            return X, np.zeros((0, n), bool), np.zeros((0, n), bool)
+        b = np.linalg.solve(A, y[sets][..., None])[..., 0]      # (H, 3)
+        member = np.zeros((len(sets), n), bool)
+        np.put_along_axis(member, sets, True, axis=1)
+    inl = np.abs(y[None, :] - b @ X.T) <= tol[None, :]
+    return X, inl, member
+
+
+def _wchi2(X, y, var, m) -> float:
+    """Weighted chi-square of the least-squares fit of ``X b = y`` on the rows ``m``."""
+    w = np.sqrt(1.0 / var[m])
+    b = np.linalg.lstsq(X[m] * w[:, None], y[m] * w, rcond=None)[0]
+    e = (y[m] - X[m] @ b) * w
+    return float(e @ e)
+
+
+def _chi2_drop(X, y, var, keep) -> float:
+    """How much better the shift, tilt and scale (all columns of X) fit the rows ``keep`` than
+    the shift (first column) alone: the drop in weighted chi-square."""
+    return _wchi2(X[:, :1], y, var, keep) - _wchi2(X, y, var, keep)
+
+
+def _leave_one_out(X, inl, member, y, var, i, need, prior):
+    """Prediction ``(y_i, its variance, consensus rows)`` for row i from the best hypothesis
+    built without it (largest consensus among the other rows, then smallest normalised residual
+    over them), refitted by weighted least squares on that consensus with the prior precision
+    ``prior`` (p,) of the parameters (zero mean); None when it holds fewer than ``need`` rows."""
+    if not len(inl):
+        return None
+    support = inl.sum(axis=1) - inl[:, i]
+    support = np.where(member[:, i], -1, support)
+    top = np.flatnonzero(support == support.max())
+    if support[top[0]] < need:
+        return None
+    if len(top) > 1:
+        best = top[int(np.argmin([_wchi2(X, y, var, m) for m in inl[top]]))]
+    else:
+        best = int(top[0])
+    keep = inl[best].copy()
+    keep[i] = False
+    w = 1.0 / var[keep]
+    Xk = X[keep]
+    N = Xk.T @ (Xk * w[:, None]) + np.diag(prior)
+    try:
+        C = np.linalg.inv(N)
+    except np.linalg.LinAlgError:
+        return None
+    b = C @ (Xk.T @ (w * y[keep]))
+    x = X[i]
+    return float(x @ b), float(x @ C @ x), keep
+
+
+_CHI2_DROP_MIN = 4.0
+_PRIOR_ANGLE_DEG = 1.0      # standard deviation of the mount's pitch and roll errors
+_PRIOR_HEIGHT_REL = 0.03    # ... and of its height, relative
 
 
 def _median(a) -> float:

@@ -127,6 +127,8 @@ class LocateOptions:
     max_distance_m: float = 40.0
     central_frac: float = 0.6
     band_frac: float = 0.6
+    band_frac_narrow: float = 0.6
+    narrow_cols: int = 0
     band_max_px: int = 120
     max_rows: int = 40
     max_cols: int = 16
@@ -190,6 +192,7 @@ _ANY = lambda v: True                  # noqa: E731
 #: option -> (kind, check, what it must be); min/max distance are checked together
 _RULES = {
     "central_frac": ("num", _FRAC, "in (0, 1]"), "band_frac": ("num", _FRAC, "in (0, 1]"),
+    "band_frac_narrow": ("num", _FRAC, "in (0, 1]"), "narrow_cols": ("int", _NONNEG, "an integer >= 0"),
     "band_max_px": ("int", _POS, "an integer >= 1"), "max_rows": ("int", _POS, "an integer >= 1"),
     "max_cols": ("int", _POS, "an integer >= 1"), "gap_px": ("num", _NONNEG, "a number >= 0"),
     "min_score": ("num", lambda v: -1 <= v <= 1, "in [-1, 1]"),
@@ -334,7 +337,10 @@ def locate_pair(rig: StereoRig, left: np.ndarray, right: np.ndarray, detections,
                                 else front_disparity(rect, b.geom, m.disparity_px, opts.central_frac))
     sigmas = {k: (m.sigma_px, False) for k, m in matches.items()}
     if not naive and g is not None and opts.ground_check:
-        measured = [b for b in live if b.det_id in fronts]
+        # a box cut by the image's bottom edge has no contact row in the image: its ground ray
+        # says nothing about its disparity
+        H = rect.size.as_tuple()[1]
+        measured = [b for b in live if b.det_id in fronts and b.det.ymax < H - 1]
         checked = ground_ray_check(
             rect, g, [b.geom.uc_px for b in measured], [fronts[b.det_id][0] for b in measured],
             [b.geom.d_ground_px for b in measured], [sigmas[b.det_id][0] for b in measured],

@@ -272,3 +272,54 @@ def test_ground_check_tolerates_a_wrong_mount():
     base = n_ok(None)
     for m in MOUNT_ERRORS:
         assert n_ok(m) >= base - MOUNT_ERROR_LOST_MAX, m
+
+
+def _ray_check(rect, uc, d_front, d_ground, sigma):
+    from stereoloc.ground import ground_from_mount, ground_ray_check
+
+    o = LocateOptions()
+    return ground_ray_check(rect, ground_from_mount(Mount(1.0, 0.0, 0.0)), uc, d_front, d_ground, sigma,
+                            box_sigma_px=o.box_sigma_px, ground_sigma_m=o.ground_sigma_m,
+                            min_trunks=o.ground_check_min, model_min=o.ground_model_min,
+                            chi=o.ground_check_chi)
+
+
+RAY_GOOD = 10                      # trunks on the ground, with a shared mount error
+RAY_BIAS_PX = (1.5, 2.5, 4.0, 5.0)  # planted biased boxes (a truncated box: +5 px) among them
+
+
+def test_ground_ray_check_rejects_exactly_the_planted_outliers():
+    """A shared mount error (pitch: a shift, roll: a tilt across the image) and noise on ten
+    trunks, plus four boxes 1.5-5 px off: exactly those four are inflated, and every good
+    trunk's verdict is the same with or without them (judged against a robust consensus of
+    the others, not a fit they can pull)."""
+    from stereoloc.rectification import rectify
+    from stereoloc.sim import example_rig
+
+    rect = rectify(example_rig())
+    rng = np.random.default_rng(3)
+    n = RAY_GOOD + len(RAY_BIAS_PX)
+    uc = rng.uniform(50, 1230, n)
+    dg = rng.uniform(6, 14, n)             # far trunks: the ground ray is precise (2 cm of ground: 0.3 px)
+    sigma = np.full(n, 0.04)
+    # a mount 0.2 deg pitch and 1 deg roll off (1 m high): the ground disparity error they share
+    shared = rect.fB_px_m * np.radians(0.2 + 1.0 * (uc - rect.cx_px) / rect.fx_px)
+    df = dg + shared + rng.normal(0, 0.02, n) + dg * rng.normal(0, 0.01, n)   # + 1 cm of ground
+    df[RAY_GOOD:] += RAY_BIAS_PX
+    together = _ray_check(rect, uc, df, dg, sigma)
+    assert [m for _, m in together] == [False] * RAY_GOOD + [True] * len(RAY_BIAS_PX)
+    assert all(s >= 0.8 * b for (s, _), b in zip(together[RAY_GOOD:], RAY_BIAS_PX))
+    good_only = _ray_check(rect, uc[:RAY_GOOD], df[:RAY_GOOD], dg[:RAY_GOOD], sigma[:RAY_GOOD])
+    assert together[:RAY_GOOD] == good_only
+
+
+def test_ground_ray_check_needs_a_consensus():
+    """Four trunks that agree on nothing (0, 2.5, 5, 7.5 px off the ground ray): no shared error can
+    be estimated, so nothing is judged; three that agree judge the fourth."""
+    from stereoloc.rectification import rectify
+    from stereoloc.sim import example_rig
+
+    rect = rectify(example_rig())
+    uc, dg, sigma = [200.0, 500.0, 800.0, 1100.0], np.array([10.0, 15.0, 20.0, 25.0]), [0.04] * 4
+    assert not any(m for _, m in _ray_check(rect, uc, dg + [0.0, 2.5, 5.0, 7.5], dg, sigma))
+    assert [m for _, m in _ray_check(rect, uc, dg + [0.0, 0.01, -0.01, 2.0], dg, sigma)] == [False] * 3 + [True]
