@@ -26,6 +26,8 @@ from .errors import LocalisationError, ValidationError
 from .frames import (T_from_Rt, T_ground_cam_from_mount, mount_from_R_ground_cam, transform_points)
 from .rig import Mount
 
+_NAN = float("nan")
+
 __all__ = ["GroundModel", "ground_from_mount", "fit_ground_plane", "ground_from_plane",
            "ground_points", "ground_for_pair", "ground_ray_check"]
 
@@ -267,24 +269,31 @@ def ground_ray_check(rect, ground: GroundModel, uc_px, d_front_px, d_ground_px, 
 
     Returns
     -------
-    list of (sigma_d_px, mismatch), one per trunk: the (possibly inflated) standard deviation
-    and whether it was inflated.
+    list of (sigma_d_px, mismatch, d_ray_px, sigma_ray_px), one per trunk: the (possibly
+    inflated) standard deviation, whether it was inflated, and the ground ray's own estimate of
+    the contact disparity (``d_ground_px`` plus the shared error predicted from the other
+    trunks; NaN without a consensus) with its standard deviation. A trunk whose ``d_front_px``
+    is NaN (no measured disparity) gets only the ground ray's estimate.
     """
-    out = [(float(s), False) for s in sigma_d_px]
+    out = [(float(s), False, _NAN, _NAN) for s in sigma_d_px]
     idx = [k for k, (df, dg) in enumerate(zip(d_front_px, d_ground_px))
            if math.isfinite(dg) and math.isfinite(df)]
     n = len(idx)
     if n < max(1, min_trunks) or n < 2:
         return out
-    r = np.array([float(d_front_px[k]) - float(d_ground_px[k]) for k in idx])
-    dg = np.array([float(d_ground_px[k]) for k in idx]) + rect.doffs_px
-    s_d = np.array([out[k][0] for k in idx])
     h = max(float(ground.height_m), 1e-3)
     s_box = rect.fB_px_m / h * box_sigma_px / rect.fy_px
-    s_p2 = s_box ** 2 + (dg * ground_sigma_m / h) ** 2
+
+    def design(ks):
+        dg_ = np.array([float(d_ground_px[k]) for k in ks]) + rect.doffs_px
+        X_ = np.column_stack([np.ones(len(ks)), (np.array([uc_px[k] for k in ks]) - rect.cx_px) / rect.fx_px, dg_])
+        return X_, s_box ** 2 + (dg_ * ground_sigma_m / h) ** 2
+
+    X, s_p2 = design(idx)
+    r = np.array([float(d_front_px[k]) - float(d_ground_px[k]) for k in idx])
+    s_d = np.array([out[k][0] for k in idx])
     var = s_p2 + s_d ** 2
     tol = np.maximum(inlier_chi * np.sqrt(var), inlier_floor_px)
-    X = np.column_stack([np.ones(n), (np.array([uc_px[k] for k in idx]) - rect.cx_px) / rect.fx_px, dg])
     # the prior on the shared error (zero mean): pitch and roll of the mount known to
     # ``_PRIOR_ANGLE_DEG``, its height to ``_PRIOR_HEIGHT_REL``; it keeps a fit through a few
     # trunks from extrapolating a tilt or scale the data do not support
@@ -292,23 +301,39 @@ def ground_ray_check(rect, ground: GroundModel, uc_px, d_front_px, d_ground_px, 
     prior = 1.0 / np.array([a_sd, a_sd, _PRIOR_HEIGHT_REL]) ** 2
     shift = _consensus(X[:, :1], r, tol, n_min=1)
     full = _consensus(X, r, tol, n_min=3) if n >= model_min else None
-    need_min = max(1, min_trunks - 1)
-    for i, k in enumerate(idx):
-        need = max(need_min, 2, n // 2)            # n // 2 = ceil((n - 1) / 2): half the others
-        pred = _leave_one_out(*shift, r, var, i, need, prior[:1])
+
+    def predict(i, x, need):
+        """The shared error at design row x from the others (all measured rows but i)."""
+        pred = _leave_one_out(*shift, r, var, i, need, prior[:1], x[:1])
         if full is not None:
-            pf = _leave_one_out(*full, r, var, i, max(need, 4), prior)
+            pf = _leave_one_out(*full, r, var, i, max(need, 4), prior, x)
             # tilt and scale only where they explain the others better than a shift alone by
             # more than they cost (Akaike: a chi-square drop of 2 per parameter)
             if pf is not None and (pred is None or _chi2_drop(X, r, var, pf[2]) > _CHI2_DROP_MIN):
                 pred = pf
+        return pred
+
+    need_min = max(1, min_trunks - 1)
+    for i, k in enumerate(idx):
+        pred = predict(i, X[i], max(need_min, 2, n // 2))     # n // 2 = ceil((n - 1) / 2): half the others
         if pred is None:
             continue
         e, v_pred = r[i] - pred[0], pred[1]
         s_p2k = s_p2[i] + v_pred
+        ray = (float(d_ground_px[k]) + pred[0], math.sqrt(s_p2k))
         excess = e * e - s_p2k
         if e * e > chi ** 2 * (s_p2k + s_d[i] ** 2) and excess > s_d[i] ** 2:
-            out[k] = (math.sqrt(excess), True)
+            out[k] = (math.sqrt(excess), True) + ray
+        else:
+            out[k] = out[k][:2] + ray
+    # trunks without a measured disparity: the ground ray's alone, from all measured ones
+    rest = [k for k, dg in enumerate(d_ground_px) if math.isfinite(dg) and k not in set(idx)]
+    if rest:
+        Xr, s_pr = design(rest)
+        for j, k in enumerate(rest):
+            pred = predict(None, Xr[j], max(need_min, 2, (n + 1) // 2))
+            if pred is not None:
+                out[k] = out[k][:2] + (float(d_ground_px[k]) + pred[0], math.sqrt(s_pr[j] + pred[1]))
     return out
 
 
@@ -354,15 +379,16 @@ def _chi2_drop(X, y, var, keep) -> float:
     return _wchi2(X[:, :1], y, var, keep) - _wchi2(X, y, var, keep)
 
 
-def _leave_one_out(X, inl, member, y, var, i, need, prior):
-    """Prediction ``(y_i, its variance, consensus rows)`` for row i from the best hypothesis
-    built without it (largest consensus among the other rows, then smallest normalised residual
+def _leave_one_out(X, inl, member, y, var, i, need, prior, x):
+    """Prediction ``(y, its variance, consensus rows)`` at design row ``x`` (that of row i, or
+    of a trunk outside X when i is None) from the best hypothesis built without row i (largest consensus among the other rows, then smallest normalised residual
     over them), refitted by weighted least squares on that consensus with the prior precision
     ``prior`` (p,) of the parameters (zero mean); None when it holds fewer than ``need`` rows."""
     if not len(inl):
         return None
-    support = inl.sum(axis=1) - inl[:, i]
-    support = np.where(member[:, i], -1, support)
+    support = inl.sum(axis=1)
+    if i is not None:
+        support = np.where(member[:, i], -1, support - inl[:, i])
     top = np.flatnonzero(support == support.max())
     if support[top[0]] < need:
         return None
@@ -371,7 +397,8 @@ def _leave_one_out(X, inl, member, y, var, i, need, prior):
     else:
         best = int(top[0])
     keep = inl[best].copy()
-    keep[i] = False
+    if i is not None:
+        keep[i] = False
     w = 1.0 / var[keep]
     Xk = X[keep]
     N = Xk.T @ (Xk * w[:, None]) + np.diag(prior)
@@ -380,7 +407,6 @@ def _leave_one_out(X, inl, member, y, var, i, need, prior):
     except np.linalg.LinAlgError:
         return None
     b = C @ (Xk.T @ (w * y[keep]))
-    x = X[i]
     return float(x @ b), float(x @ C @ x), keep
 
 

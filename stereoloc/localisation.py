@@ -118,7 +118,16 @@ class LocateOptions:
       sigma, and ``no_depth`` (``uncertain;ground_mismatch``) when that exceeds ``max_sigma_rel``.
       ``ground_check_chi`` > 0 inflates only disagreements beyond that many combined standard
       deviations (0: every unexplained disagreement counts). Fewer measured trunks, no ground
-      frame, or ``naive``: no check.
+      frame, or ``naive``: no check. The shared error is a consensus of the pair's trunks
+      (at least half of the others agree), each trunk judged against the others only.
+    - ``ground_ray_fallback``: a trunk whose stereo disparity failed (``occluded``, ``weak``,
+      ...) or is too uncertain takes the ground ray's estimate instead (where its contact
+      pixel's ray meets the ground, corrected by the shared error the pair's other trunks
+      agree on), when that is within ``max_sigma_rel`` (its sigma: box bottom
+      ``box_sigma_px``, ``ground_sigma_m``, the shared error's uncertainty); flag
+      ``ground_ray`` beside the stereo failure's. A narrow far trunk on a small rig then gets a
+      depth with an honest sigma. It trusts the box's bottom edge as far as ``box_sigma_px``
+      says, and needs a consensus of measured trunks in the pair.
     - ``preset``: SGBM preset for the SGBM methods and ``ground="auto"`` (default:
       :func:`~stereoloc.disparity.sgbm_preset` for the rig).
     """
@@ -127,8 +136,6 @@ class LocateOptions:
     max_distance_m: float = 40.0
     central_frac: float = 0.6
     band_frac: float = 0.6
-    band_frac_narrow: float = 0.6
-    narrow_cols: int = 0
     band_max_px: int = 120
     max_rows: int = 40
     max_cols: int = 16
@@ -161,6 +168,7 @@ class LocateOptions:
     ground_check_min: int = 3
     ground_model_min: int = 6
     ground_check_chi: float = 0.0
+    ground_ray_fallback: bool = True
 
     def __post_init__(self):
         if not (_is_number(self.min_distance_m) and _is_number(self.max_distance_m)
@@ -192,7 +200,6 @@ _ANY = lambda v: True                  # noqa: E731
 #: option -> (kind, check, what it must be); min/max distance are checked together
 _RULES = {
     "central_frac": ("num", _FRAC, "in (0, 1]"), "band_frac": ("num", _FRAC, "in (0, 1]"),
-    "band_frac_narrow": ("num", _FRAC, "in (0, 1]"), "narrow_cols": ("int", _NONNEG, "an integer >= 0"),
     "band_max_px": ("int", _POS, "an integer >= 1"), "max_rows": ("int", _POS, "an integer >= 1"),
     "max_cols": ("int", _POS, "an integer >= 1"), "gap_px": ("num", _NONNEG, "a number >= 0"),
     "min_score": ("num", lambda v: -1 <= v <= 1, "in [-1, 1]"),
@@ -213,6 +220,7 @@ _RULES = {
     "ground_check_min": ("int", _NONNEG, "an integer >= 0"),
     "ground_model_min": ("int", lambda v: v >= 3, "an integer >= 3 (three parameters are fitted)"),
     "ground_check_chi": ("num", _NONNEG, "a number >= 0"),
+    "ground_ray_fallback": ("bool", _ANY, "True or False"),
 }
 
 
@@ -336,18 +344,21 @@ def locate_pair(rig: StereoRig, left: np.ndarray, right: np.ndarray, detections,
             fronts[b.det_id] = ((m.disparity_px, _NAN) if naive
                                 else front_disparity(rect, b.geom, m.disparity_px, opts.central_frac))
     sigmas = {k: (m.sigma_px, False) for k, m in matches.items()}
+    rays = {}                    # det_id -> (d_ray, sigma_ray): the ground ray's own estimate
     if not naive and g is not None and opts.ground_check:
         # a box cut by the image's bottom edge has no contact row in the image: its ground ray
         # says nothing about its disparity
         H = rect.size.as_tuple()[1]
-        measured = [b for b in live if b.det_id in fronts and b.det.ymax < H - 1]
+        cands = [b for b in live if b.det.ymax < H - 1]
         checked = ground_ray_check(
-            rect, g, [b.geom.uc_px for b in measured], [fronts[b.det_id][0] for b in measured],
-            [b.geom.d_ground_px for b in measured], [sigmas[b.det_id][0] for b in measured],
+            rect, g, [b.geom.uc_px for b in cands], [fronts.get(b.det_id, (_NAN,))[0] for b in cands],
+            [b.geom.d_ground_px for b in cands], [sigmas[b.det_id][0] for b in cands],
             box_sigma_px=opts.box_sigma_px, ground_sigma_m=opts.ground_sigma_m,
             min_trunks=opts.ground_check_min, model_min=opts.ground_model_min, chi=opts.ground_check_chi)
-        sigmas.update((b.det_id, c) for b, c in zip(measured, checked))
-    return _fixes(rect, g, boxes, matches, fronts, sigmas, naive, opts, image_name)
+        sigmas.update((b.det_id, c[:2]) for b, c in zip(cands, checked) if b.det_id in fronts)
+        if opts.ground_ray_fallback:
+            rays = {b.det_id: c[2:] for b, c in zip(cands, checked) if math.isfinite(c[2])}
+    return _fixes(rect, g, boxes, matches, fronts, sigmas, rays, naive, opts, image_name)
 
 
 def _disparity_range(rect, opts) -> tuple[int, int]:
@@ -427,9 +438,11 @@ _JAC_STEPS = np.array([0.5, 0.5, 0.01])                       # (u px, v px, d p
 _JAC_OFFSETS = np.vstack([np.zeros(3), np.diag(_JAC_STEPS)])  # the contact + 3 perturbed copies
 
 
-def _fixes(rect, g, boxes, matches, fronts, sigmas, naive, opts, image_name) -> list[TrunkFix]:
+def _fixes(rect, g, boxes, matches, fronts, sigmas, rays, naive, opts, image_name) -> list[TrunkFix]:
     """TrunkFix rows of all trunks of a pair: the status of those without a position, the
-    triangulation and its Jacobian for every measured trunk together (one batch)."""
+    triangulation and its Jacobian for every measured trunk together (one batch). A trunk whose
+    stereo disparity failed or is too uncertain takes the ground ray's estimate ``rays`` when
+    that is precise enough (flag ``ground_ray``, beside the reason the stereo one failed)."""
     out: list = [None] * len(boxes)
     todo = []                                  # (box, base, flags, d, radius, sigma_d)
     for k, b in enumerate(boxes):
@@ -443,8 +456,16 @@ def _fixes(rect, g, boxes, matches, fronts, sigmas, naive, opts, image_name) -> 
             continue
         m = matches[b.det_id]
         flags = list(b.flags) + (["partly_occluded"] if m.partly_occluded else [])
+        ray = rays.get(b.det_id)
+        if ray is not None and not ray[1] <= opts.max_sigma_rel * (ray[0] + rect.doffs_px):
+            ray = None
         if b.det_id not in fronts:
-            out[k] = TrunkFix(**base, status="no_depth", flags=";".join(flags + ([m.reason] if m.reason else [])))
+            why = flags + ([m.reason] if m.reason else [])
+            if ray is not None:
+                todo.append((k, b, base, why + ["ground_ray"], ray[0],
+                             front_disparity(rect, b.geom, ray[0], opts.central_frac)[1], ray[1]))
+            else:
+                out[k] = TrunkFix(**base, status="no_depth", flags=";".join(why))
             continue
         d, radius = fronts[b.det_id]
         if not (math.isfinite(d) and d + rect.doffs_px > 0):
@@ -453,7 +474,10 @@ def _fixes(rect, g, boxes, matches, fronts, sigmas, naive, opts, image_name) -> 
         sigma_d, mismatch = sigmas[b.det_id]
         if sigma_d > opts.max_sigma_rel * (d + rect.doffs_px) and not naive:
             extra = ["uncertain"] + (["ground_mismatch"] if mismatch else [])
-            out[k] = TrunkFix(**base, status="no_depth", flags=";".join(flags + extra))
+            if ray is not None:
+                todo.append((k, b, base, flags + extra + ["ground_ray"], ray[0], radius, ray[1]))
+            else:
+                out[k] = TrunkFix(**base, status="no_depth", flags=";".join(flags + extra))
             continue
         if math.isfinite(radius) and not naive:
             Zf_ = float(rect.depth_from_disparity(d))

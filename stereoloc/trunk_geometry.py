@@ -153,27 +153,20 @@ def band_grid(geom: TrunkGeometry, opts, *, min_cols: int = 3, dense: bool = Fal
     """Rectified sample positions (rows, cols) of the trunk band: (h, w) float arrays.
 
     The band spans ``opts.band_frac`` of the box height above the contact (at most
-    ``band_max_px`` rows, taken every ``row_step`` rows so that at most ``max_rows`` remain;
-    a band of ``narrow_cols`` columns or fewer spans ``band_frac_narrow`` of it and keeps up to
-    ``max_rows * max_cols`` samples),
+    ``band_max_px`` rows, taken every ``row_step`` rows so that at most ``max_rows`` remain),
     ``gap_px`` (or 2 % of the height) above the contact, and the central ``central_frac`` of its
     width (at most ``max_cols`` columns, the central ones), sheared along the trunk's image
     direction; ``dense`` keeps every row and column (SGBM bands). ``opts``: LocateOptions.
     """
     half = 0.5 * (geom.ur_px - geom.ul_px)
     height = geom.vc_px - geom.vtop_px
+    n_rows = int(min(max(round(opts.band_frac * height), 3), opts.band_max_px))
+    step = 1 if dense else max(1, int(math.ceil(n_rows / opts.max_rows)))
+    gap = max(opts.gap_px, 0.02 * height)
+    rows = geom.vc_px - gap - np.arange(0, n_rows, step, dtype=float)
     n_cols = max(min_cols, int(round(2 * half * opts.central_frac)))
     if not dense:
         n_cols = min(n_cols, opts.max_cols)
-    # a narrow band (a far trunk on a small sensor: a few columns) takes more of the trunk's
-    # height, and more of its rows, so that its precision does not collapse with its width
-    frac = opts.band_frac_narrow if n_cols <= opts.narrow_cols else opts.band_frac
-    n_rows = int(min(max(round(frac * height), 3), opts.band_max_px))
-    max_rows = max(opts.max_rows, (opts.max_rows * opts.max_cols) // n_cols) if n_cols <= opts.narrow_cols \
-        else opts.max_rows
-    step = 1 if dense else max(1, int(math.ceil(n_rows / max_rows)))
-    gap = max(opts.gap_px, 0.02 * height)
-    rows = geom.vc_px - gap - np.arange(0, n_rows, step, dtype=float)
     cols = np.arange(n_cols, dtype=float) - (n_cols - 1) / 2.0
     centre = 0.5 * (geom.ul_px + geom.ur_px) + geom.slope_u * (rows - geom.vc_px)
     xs = centre[:, None] + cols[None, :]

@@ -24,7 +24,7 @@ RANGE_M = (3.0, 9.0)
 EXAMPLE_SEEDS = (0, 1, 2, 3)
 CHEAP_SEEDS = tuple(range(6))
 EXAMPLE_OK_SHARE = 0.9         # the rest are no_depth (a stake in front), never wrong numbers
-CHEAP_OK_SHARE = 0.8           # the rest are no_depth (uncertain / occluded), never wrong numbers
+CHEAP_OK_SHARE = 0.95          # the issue's target (a flag such as ground_ray is fine, no_depth is not)
 SIGMA_SEEDS = tuple(range(36))  # example-rig pairs at 640x360 for the uncertainty check (>= 200 trunks)
 SIGMA_SIZE = (640, 360)
 SIGMA_RMS_RANGE = (0.8, 1.25)
@@ -93,6 +93,13 @@ def test_cheap_rig(cheap_pairs):
     e, _, st = errors(cheap_pairs)
     assert len(st) >= 20 and st.count("ok") >= CHEAP_OK_SHARE * len(st)
     assert e.mean() <= CHEAP_MEAN_PCT, e
+    z = []                          # and sigma stays honest with the ground-ray rows among them
+    for pr in cheap_pairs:
+        for f, t in zip(locate_pair(pr.rig, pr.left, pr.right, pr.labelled_boxes()), pr.labelled_truth()):
+            if f.ok and RANGE_M[0] <= t.distance_m <= RANGE_M[1]:
+                z.append((f.distance_m - t.distance_m) / f.sigma_distance_m)
+    rms = math.sqrt(np.mean(np.square(z)))
+    assert SIGMA_RMS_RANGE[0] <= rms <= SIGMA_RMS_RANGE[1], rms
     naive, _, _ = errors(cheap_pairs, method="naive")
     assert naive.mean() > 1.5 * e.mean()          # the seeds' single pixel is clearly worse
 
@@ -174,7 +181,7 @@ BAD_OPTIONS = {
     "sigma_d_scale": 0.0, "sigma_surface_frac": -1.0, "sigma_stat_scale": float("inf"),
     "sigma_sgbm_floor_px": -1.0, "preset": "fast", "ground_step_px": 0, "prior_factor": -1.0,
     "max_sigma_rel": 0.0, "robust_passes": 1.5, "block_passes": -1, "column_check_px": -0.5,
-    "column_check_rel": -0.1, "robust_k": 0.0, "robust_min_frac": 1.5, "ground_check": 1,
+    "column_check_rel": -0.1, "robust_k": 0.0, "robust_min_frac": 1.5, "ground_check": 1, "ground_ray_fallback": "no",
     "ground_sigma_m": -0.01, "ground_check_min": -1, "ground_model_min": 2, "ground_check_chi": -1.0,
 }
 
@@ -257,18 +264,27 @@ def test_small_images_fail_as_status_not_wrong_numbers():
 
 
 MOUNT_ERRORS = (Mount(1.05, 0.0, 0.0), Mount(1.0, 1.5, 0.0), Mount(1.0, 0.0, 1.0))
-MOUNT_ERROR_LOST_MAX = 3           # trunks (of ~70) the ground-ray check may lose to a wrong mount
+MOUNT_ERROR_LOST_MAX = 3           # stereo-measured trunks (of ~100) the ground-ray check may lose to a wrong mount
 
 
 @pytest.mark.slow
 def test_ground_check_tolerates_a_wrong_mount():
     """A mount 5 cm too high, 1.5 deg pitch or 1 deg roll off shifts, tilts or scales every
-    trunk's ground disparity alike: the check fits that per pair and does not reject trunks."""
+    trunk's ground disparity alike: the check fits that per pair and does not reject trunks
+    measured by stereo; the rows that fall back on the ground ray (fewer with a wrong mount:
+    the shared error is less certain) keep an honest sigma."""
     pairs = [simcache.orchard_pair("example", s, size=SIGMA_SIZE) for s in SIGMA_SEEDS[:12]]
 
     def n_ok(mount):
-        return sum(f.ok for pr in pairs
-                   for f in locate_pair(pr.rig, pr.left, pr.right, pr.labelled_boxes(), mount=mount))
+        n, z = 0, []
+        for pr in pairs:
+            for f, t in zip(locate_pair(pr.rig, pr.left, pr.right, pr.labelled_boxes(), mount=mount),
+                            pr.labelled_truth()):
+                if f.ok and "ground_ray" in f.flag_set:
+                    z.append((f.distance_m - t.distance_m) / f.sigma_distance_m)
+                n += f.ok and "ground_ray" not in f.flag_set
+        assert not z or math.sqrt(np.mean(np.square(z))) <= SIGMA_RMS_RANGE[1], (mount, z)
+        return n
     base = n_ok(None)
     for m in MOUNT_ERRORS:
         assert n_ok(m) >= base - MOUNT_ERROR_LOST_MAX, m
@@ -307,10 +323,10 @@ def test_ground_ray_check_rejects_exactly_the_planted_outliers():
     df = dg + shared + rng.normal(0, 0.02, n) + dg * rng.normal(0, 0.01, n)   # + 1 cm of ground
     df[RAY_GOOD:] += RAY_BIAS_PX
     together = _ray_check(rect, uc, df, dg, sigma)
-    assert [m for _, m in together] == [False] * RAY_GOOD + [True] * len(RAY_BIAS_PX)
-    assert all(s >= 0.8 * b for (s, _), b in zip(together[RAY_GOOD:], RAY_BIAS_PX))
+    assert [c[1] for c in together] == [False] * RAY_GOOD + [True] * len(RAY_BIAS_PX)
+    assert all(s >= 0.8 * b for (s, *_), b in zip(together[RAY_GOOD:], RAY_BIAS_PX))
     good_only = _ray_check(rect, uc[:RAY_GOOD], df[:RAY_GOOD], dg[:RAY_GOOD], sigma[:RAY_GOOD])
-    assert together[:RAY_GOOD] == good_only
+    assert [c[:2] for c in together[:RAY_GOOD]] == [c[:2] for c in good_only]
 
 
 def test_ground_ray_check_needs_a_consensus():
@@ -321,5 +337,5 @@ def test_ground_ray_check_needs_a_consensus():
 
     rect = rectify(example_rig())
     uc, dg, sigma = [200.0, 500.0, 800.0, 1100.0], np.array([10.0, 15.0, 20.0, 25.0]), [0.04] * 4
-    assert not any(m for _, m in _ray_check(rect, uc, dg + [0.0, 2.5, 5.0, 7.5], dg, sigma))
-    assert [m for _, m in _ray_check(rect, uc, dg + [0.0, 0.01, -0.01, 2.0], dg, sigma)] == [False] * 3 + [True]
+    assert not any(c[1] for c in _ray_check(rect, uc, dg + [0.0, 2.5, 5.0, 7.5], dg, sigma))
+    assert [c[1] for c in _ray_check(rect, uc, dg + [0.0, 0.01, -0.01, 2.0], dg, sigma)] == [False] * 3 + [True]
