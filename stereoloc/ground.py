@@ -228,7 +228,7 @@ def ground_for_pair(rect, left: np.ndarray, right: np.ndarray, *, mount: Mount |
 def ground_ray_check(rect, ground: GroundModel, uc_px, d_front_px, d_ground_px, sigma_d_px, *,
                      box_sigma_px: float, ground_sigma_m: float, min_trunks: int,
                      model_min: int, chi: float, inlier_chi: float = 3.0,
-                     inlier_floor_px: float = 0.1) -> list[tuple[float, bool]]:
+                     inlier_floor_px: float = 0.1) -> list[tuple[float, bool, float, float]]:
     """Consistency of a pair's measured contacts with the ground (``locate``'s ground-ray check).
 
     Each trunk's front-surface disparity ``d_front_px`` is compared with ``d_ground_px``, the
@@ -244,10 +244,12 @@ def ground_ray_check(rect, ground: GroundModel, uc_px, d_front_px, d_ground_px, 
        ``model_min`` trunks or more, the shift/tilt/scale through every three trunks;
     2. for trunk k, the hypothesis with the largest consensus among the other trunks (residual
        within ``inlier_chi`` combined standard deviations, ``inlier_floor_px`` at least), built
-       without k, is refitted by weighted least squares on that consensus set;
-    3. the consensus must hold at least half of the other trunks and ``min_trunks - 1`` of them
-       (a breakdown point of 50 %): the full model falls back to the shift, and without enough
-       support trunk k is not checked.
+       without k, is refitted by weighted least squares on that consensus set, with a prior on
+       the mount error (``_PRIOR_ANGLE_DEG`` pitch and roll, ``_PRIOR_HEIGHT_REL`` height);
+    3. the consensus must hold at least half of the other trunks, 2 and ``min_trunks - 1`` of
+       them (a breakdown point of 50 %); tilt and scale are used only where they fit the others
+       better than the shift alone by a chi-square drop above ``_CHI2_DROP_MIN`` (Akaike);
+       without enough support trunk k is not checked.
 
     The part of trunk k's difference ``r`` from the prediction not explained by the ground ray's
     own uncertainty ``sigma_p`` (box bottom ``box_sigma_px``, ground height irregularity
@@ -263,9 +265,9 @@ def ground_ray_check(rect, ground: GroundModel, uc_px, d_front_px, d_ground_px, 
     ----------
     rect : Rectification
     ground : GroundModel
-    uc_px, d_front_px, d_ground_px, sigma_d_px : sequences of float, one per measured trunk
-        Rectified contact column, front disparity, ground-ray disparity (NaN: unknown) and the
-        measurement's standard deviation (px).
+    uc_px, d_front_px, d_ground_px, sigma_d_px : sequences of float, one per trunk
+        Rectified contact column, front disparity (NaN: not measured), ground-ray disparity
+        (NaN: unknown) and the measurement's standard deviation (px).
 
     Returns
     -------
@@ -343,7 +345,8 @@ _MAX_HYPOTHESES = 2000
 def _consensus(X: np.ndarray, y: np.ndarray, tol: np.ndarray, *, n_min: int):
     """Hypotheses of ``X b = y`` through every minimal set of ``n_min`` rows (at most
     ``_MAX_HYPOTHESES``, drawn with a fixed seed beyond that): ``(X, inliers (H, n) bool,
-    members (H, n) bool)``, a row an inlier of a hypothesis when its residual is within ``tol``."""
+    members (H, n) bool, costs (H, n))``, a row an inlier of a hypothesis when its residual is
+    within ``tol``, its cost the squared residual over ``tol^2`` (0 for an outlier)."""
     n, p = X.shape
     if n_min == 1:
         b = y[:, None] / X[:, :1]                              # (H=n, 1)
@@ -357,12 +360,13 @@ def _consensus(X: np.ndarray, y: np.ndarray, tol: np.ndarray, *, n_min: int):
         good = np.abs(det) > 1e-9 * np.prod(np.abs(A).max(axis=1) + 1e-12, axis=1)
         sets, A = sets[good], A[good]
         if not len(sets):
-            return X, np.zeros((0, n), bool), np.zeros((0, n), bool)
+            return X, np.zeros((0, n), bool), np.zeros((0, n), bool), np.zeros((0, n))
         b = np.linalg.solve(A, y[sets][..., None])[..., 0]      # (H, 3)
         member = np.zeros((len(sets), n), bool)
         np.put_along_axis(member, sets, True, axis=1)
-    inl = np.abs(y[None, :] - b @ X.T) <= tol[None, :]
-    return X, inl, member
+    e = y[None, :] - b @ X.T
+    inl = np.abs(e) <= tol[None, :]
+    return X, inl, member, np.where(inl, e * e / (tol * tol)[None, :], 0.0)
 
 
 def _wchi2(X, y, var, m) -> float:
@@ -379,23 +383,23 @@ def _chi2_drop(X, y, var, keep) -> float:
     return _wchi2(X[:, :1], y, var, keep) - _wchi2(X, y, var, keep)
 
 
-def _leave_one_out(X, inl, member, y, var, i, need, prior, x):
+def _leave_one_out(X, inl, member, cost, y, var, i, need, prior, x):
     """Prediction ``(y, its variance, consensus rows)`` at design row ``x`` (that of row i, or
-    of a trunk outside X when i is None) from the best hypothesis built without row i (largest consensus among the other rows, then smallest normalised residual
-    over them), refitted by weighted least squares on that consensus with the prior precision
-    ``prior`` (p,) of the parameters (zero mean); None when it holds fewer than ``need`` rows."""
+    of a trunk outside X when i is None) from the best hypothesis built without row i: the
+    largest consensus among the other rows, then the smallest cost over them (MSAC), refitted by
+    weighted least squares on that consensus with the prior precision ``prior`` (p,) of the
+    parameters (zero mean). None when the consensus holds fewer than ``need`` rows."""
     if not len(inl):
         return None
     support = inl.sum(axis=1)
+    c = cost.sum(axis=1)
     if i is not None:
         support = np.where(member[:, i], -1, support - inl[:, i])
+        c = c - cost[:, i]
     top = np.flatnonzero(support == support.max())
     if support[top[0]] < need:
         return None
-    if len(top) > 1:
-        best = top[int(np.argmin([_wchi2(X, y, var, m) for m in inl[top]]))]
-    else:
-        best = int(top[0])
+    best = int(top[np.argmin(c[top])])
     keep = inl[best].copy()
     if i is not None:
         keep[i] = False

@@ -9,8 +9,8 @@ from stereoloc.sim import example_rig
 
 #: Accuracy a 640x360 demo run must reach (the full-size demo is much better; see README).
 BASELINE_TOL = 0.01          # relative
-MIN_RECALL_BOXES = 0.8       # labelled trunks within 9 m located from the exact boxes and matched
-#   (13 of 16 at 640x360: locate reports a 6 %-off trunk as no_depth via its ground-ray check)
+MIN_RECALL_BOXES = 0.85      # labelled trunks within 9 m located from the exact boxes and matched
+#   (16 of 16 at 640x360 with the ground-ray fallback; 13 of 16 before it)
 MAX_MEAN_DISTANCE_ERR_PCT = 3.0
 
 
