@@ -339,3 +339,17 @@ def test_ground_ray_check_needs_a_consensus():
     uc, dg, sigma = [200.0, 500.0, 800.0, 1100.0], np.array([10.0, 15.0, 20.0, 25.0]), [0.04] * 4
     assert not any(c[1] for c in _ray_check(rect, uc, dg + [0.0, 2.5, 5.0, 7.5], dg, sigma))
     assert [c[1] for c in _ray_check(rect, uc, dg + [0.0, 0.01, -0.01, 2.0], dg, sigma)] == [False] * 3 + [True]
+
+
+def test_ground_ray_fallback_rows(cheap_pairs):
+    """The cheap rig's narrow far trunks the stereo match gives up on take the ground ray's depth
+    (status ok, flag ground_ray beside the match's failure, finite sigma); switched off, they
+    are no_depth again and no row carries the flag."""
+    on = [f for pr in cheap_pairs for f in locate_pair(pr.rig, pr.left, pr.right, pr.labelled_boxes())]
+    off = [f for pr in cheap_pairs for f in locate_pair(pr.rig, pr.left, pr.right, pr.labelled_boxes(),
+                                                         options=LocateOptions(ground_ray_fallback=False))]
+    ray = [k for k, f in enumerate(on) if "ground_ray" in f.flag_set]
+    assert ray and all(on[k].ok and math.isfinite(on[k].sigma_distance_m) for k in ray)
+    assert all(off[k].status == "no_depth" for k in ray)
+    assert not any("ground_ray" in f.flag_set for f in off)
+    assert all(a.ok for a, b in zip(on, off) if b.ok)      # the fallback never costs a stereo row
