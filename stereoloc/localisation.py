@@ -107,11 +107,12 @@ class LocateOptions:
       a failed estimate is a status, not a wrong number.
     - ``ground_check``, ``ground_sigma_m``, ``ground_check_min``: consistency of each trunk's
       measured contact disparity with the disparity where its contact pixel's ray meets the
-      ground (G from the mount or the fitted plane). The pair's median difference (a pitch error
-      of the mount or of the vehicle shifts every trunk's ground disparity alike) is removed
-      when at least ``ground_check_min`` trunks were measured (with ``ground_model_min`` or more,
-      a robust fit of shift, tilt across the image and scale: pitch, roll and height errors); the part of a trunk's remaining
-      difference ``r`` not explained by the ground ray's own uncertainty ``sigma_p`` (box bottom
+      ground (G from the mount or the fitted plane). The difference the pair's trunks share (a
+      pitch error of the mount or of the vehicle shifts every trunk's ground disparity alike) is
+      removed when at least ``ground_check_min`` trunks were measured (with ``ground_model_min``
+      or more, also a tilt across the image and a scale: roll and height errors), estimated
+      from a consensus of the OTHER trunks (:func:`stereoloc.ground.ground_ray_check`); the part
+      of a trunk's remaining difference ``r`` not explained by the ground ray's own uncertainty ``sigma_p`` (box bottom
       ``box_sigma_px``, ground height irregularity ``ground_sigma_m``) is taken as evidence of
       the measurement's error: ``sigma_d^2 = max(sigma_d^2, r^2 - sigma_p^2)``. A wrong peak
       (a stake, a look-alike neighbour, an ambiguous low-disparity match) then gets an honest
