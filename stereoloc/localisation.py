@@ -107,18 +107,28 @@ class LocateOptions:
       a failed estimate is a status, not a wrong number.
     - ``ground_check``, ``ground_sigma_m``, ``ground_check_min``: consistency of each trunk's
       measured contact disparity with the disparity where its contact pixel's ray meets the
-      ground (G from the mount or the fitted plane). The pair's median difference (a pitch error
-      of the mount or of the vehicle shifts every trunk's ground disparity alike) is removed
-      when at least ``ground_check_min`` trunks were measured (with ``ground_model_min`` or more,
-      a robust fit of shift, tilt across the image and scale: pitch, roll and height errors); the part of a trunk's remaining
-      difference ``r`` not explained by the ground ray's own uncertainty ``sigma_p`` (box bottom
+      ground (G from the mount or the fitted plane). The difference the pair's trunks share (a
+      pitch error of the mount or of the vehicle shifts every trunk's ground disparity alike) is
+      removed when at least ``ground_check_min`` trunks were measured (with ``ground_model_min``
+      or more, also a tilt across the image and a scale: roll and height errors), estimated
+      from a consensus of the OTHER trunks (:func:`stereoloc.ground.ground_ray_check`); the part
+      of a trunk's remaining difference ``r`` not explained by the ground ray's own uncertainty ``sigma_p`` (box bottom
       ``box_sigma_px``, ground height irregularity ``ground_sigma_m``) is taken as evidence of
       the measurement's error: ``sigma_d^2 = max(sigma_d^2, r^2 - sigma_p^2)``. A wrong peak
       (a stake, a look-alike neighbour, an ambiguous low-disparity match) then gets an honest
       sigma, and ``no_depth`` (``uncertain;ground_mismatch``) when that exceeds ``max_sigma_rel``.
       ``ground_check_chi`` > 0 inflates only disagreements beyond that many combined standard
       deviations (0: every unexplained disagreement counts). Fewer measured trunks, no ground
-      frame, or ``naive``: no check.
+      frame, or ``naive``: no check. The shared error is a consensus of the pair's trunks
+      (at least half of the others agree), each trunk judged against the others only.
+    - ``ground_ray_fallback``: a trunk whose stereo disparity failed (``occluded``, ``weak``,
+      ...) or is too uncertain takes the ground ray's estimate instead (where its contact
+      pixel's ray meets the ground, corrected by the shared error the pair's other trunks
+      agree on), when that is within ``max_sigma_rel`` (its sigma: box bottom
+      ``box_sigma_px``, ``ground_sigma_m``, the shared error's uncertainty); flag
+      ``ground_ray`` beside the stereo failure's. A narrow far trunk on a small rig then gets a
+      depth with an honest sigma. It trusts the box's bottom edge as far as ``box_sigma_px``
+      says, and needs a consensus of measured trunks in the pair.
     - ``preset``: SGBM preset for the SGBM methods and ``ground="auto"`` (default:
       :func:`~stereoloc.disparity.sgbm_preset` for the rig).
     """
@@ -159,6 +169,7 @@ class LocateOptions:
     ground_check_min: int = 3
     ground_model_min: int = 6
     ground_check_chi: float = 0.0
+    ground_ray_fallback: bool = True
 
     def __post_init__(self):
         if not (_is_number(self.min_distance_m) and _is_number(self.max_distance_m)
@@ -210,6 +221,7 @@ _RULES = {
     "ground_check_min": ("int", _NONNEG, "an integer >= 0"),
     "ground_model_min": ("int", lambda v: v >= 3, "an integer >= 3 (three parameters are fitted)"),
     "ground_check_chi": ("num", _NONNEG, "a number >= 0"),
+    "ground_ray_fallback": ("bool", _ANY, "True or False"),
 }
 
 
@@ -333,15 +345,21 @@ def locate_pair(rig: StereoRig, left: np.ndarray, right: np.ndarray, detections,
             fronts[b.det_id] = ((m.disparity_px, _NAN) if naive
                                 else front_disparity(rect, b.geom, m.disparity_px, opts.central_frac))
     sigmas = {k: (m.sigma_px, False) for k, m in matches.items()}
+    rays = {}                    # det_id -> (d_ray, sigma_ray): the ground ray's own estimate
     if not naive and g is not None and opts.ground_check:
-        measured = [b for b in live if b.det_id in fronts]
+        # a box cut by the image's bottom edge has no contact row in the image: its ground ray
+        # says nothing about its disparity
+        H = rect.size.as_tuple()[1]
+        cands = [b for b in live if b.det.ymax < H - 1]
         checked = ground_ray_check(
-            rect, g, [b.geom.uc_px for b in measured], [fronts[b.det_id][0] for b in measured],
-            [b.geom.d_ground_px for b in measured], [sigmas[b.det_id][0] for b in measured],
+            rect, g, [b.geom.uc_px for b in cands], [fronts.get(b.det_id, (_NAN,))[0] for b in cands],
+            [b.geom.d_ground_px for b in cands], [sigmas[b.det_id][0] for b in cands],
             box_sigma_px=opts.box_sigma_px, ground_sigma_m=opts.ground_sigma_m,
             min_trunks=opts.ground_check_min, model_min=opts.ground_model_min, chi=opts.ground_check_chi)
-        sigmas.update((b.det_id, c) for b, c in zip(measured, checked))
-    return _fixes(rect, g, boxes, matches, fronts, sigmas, naive, opts, image_name)
+        sigmas.update((b.det_id, c[:2]) for b, c in zip(cands, checked) if b.det_id in fronts)
+        if opts.ground_ray_fallback:
+            rays = {b.det_id: c[2:] for b, c in zip(cands, checked) if math.isfinite(c[2])}
+    return _fixes(rect, g, boxes, matches, fronts, sigmas, rays, naive, opts, image_name)
 
 
 def _disparity_range(rect, opts) -> tuple[int, int]:
@@ -421,9 +439,11 @@ _JAC_STEPS = np.array([0.5, 0.5, 0.01])                       # (u px, v px, d p
 _JAC_OFFSETS = np.vstack([np.zeros(3), np.diag(_JAC_STEPS)])  # the contact + 3 perturbed copies
 
 
-def _fixes(rect, g, boxes, matches, fronts, sigmas, naive, opts, image_name) -> list[TrunkFix]:
+def _fixes(rect, g, boxes, matches, fronts, sigmas, rays, naive, opts, image_name) -> list[TrunkFix]:
     """TrunkFix rows of all trunks of a pair: the status of those without a position, the
-    triangulation and its Jacobian for every measured trunk together (one batch)."""
+    triangulation and its Jacobian for every measured trunk together (one batch). A trunk whose
+    stereo disparity failed or is too uncertain takes the ground ray's estimate ``rays`` when
+    that is precise enough (flag ``ground_ray``, beside the reason the stereo one failed)."""
     out: list = [None] * len(boxes)
     todo = []                                  # (box, base, flags, d, radius, sigma_d)
     for k, b in enumerate(boxes):
@@ -437,8 +457,16 @@ def _fixes(rect, g, boxes, matches, fronts, sigmas, naive, opts, image_name) -> 
             continue
         m = matches[b.det_id]
         flags = list(b.flags) + (["partly_occluded"] if m.partly_occluded else [])
+        ray = rays.get(b.det_id)
+        if ray is not None and not ray[1] <= opts.max_sigma_rel * (ray[0] + rect.doffs_px):
+            ray = None
         if b.det_id not in fronts:
-            out[k] = TrunkFix(**base, status="no_depth", flags=";".join(flags + ([m.reason] if m.reason else [])))
+            why = flags + ([m.reason] if m.reason else [])
+            if ray is not None:
+                todo.append((k, b, base, why + ["ground_ray"], ray[0],
+                             front_disparity(rect, b.geom, ray[0], opts.central_frac)[1], ray[1]))
+            else:
+                out[k] = TrunkFix(**base, status="no_depth", flags=";".join(why))
             continue
         d, radius = fronts[b.det_id]
         if not (math.isfinite(d) and d + rect.doffs_px > 0):
@@ -447,7 +475,10 @@ def _fixes(rect, g, boxes, matches, fronts, sigmas, naive, opts, image_name) -> 
         sigma_d, mismatch = sigmas[b.det_id]
         if sigma_d > opts.max_sigma_rel * (d + rect.doffs_px) and not naive:
             extra = ["uncertain"] + (["ground_mismatch"] if mismatch else [])
-            out[k] = TrunkFix(**base, status="no_depth", flags=";".join(flags + extra))
+            if ray is not None:
+                todo.append((k, b, base, flags + extra + ["ground_ray"], ray[0], radius, ray[1]))
+            else:
+                out[k] = TrunkFix(**base, status="no_depth", flags=";".join(flags + extra))
             continue
         if math.isfinite(radius) and not naive:
             Zf_ = float(rect.depth_from_disparity(d))

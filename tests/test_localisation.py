@@ -24,7 +24,7 @@ RANGE_M = (3.0, 9.0)
 EXAMPLE_SEEDS = (0, 1, 2, 3)
 CHEAP_SEEDS = tuple(range(6))
 EXAMPLE_OK_SHARE = 0.9         # the rest are no_depth (a stake in front), never wrong numbers
-CHEAP_OK_SHARE = 0.8           # the rest are no_depth (uncertain / occluded), never wrong numbers
+CHEAP_OK_SHARE = 0.95          # the issue's target (a flag such as ground_ray is fine, no_depth is not)
 SIGMA_SEEDS = tuple(range(36))  # example-rig pairs at 640x360 for the uncertainty check (>= 200 trunks)
 SIGMA_SIZE = (640, 360)
 SIGMA_RMS_RANGE = (0.8, 1.25)
@@ -93,6 +93,13 @@ def test_cheap_rig(cheap_pairs):
     e, _, st = errors(cheap_pairs)
     assert len(st) >= 20 and st.count("ok") >= CHEAP_OK_SHARE * len(st)
     assert e.mean() <= CHEAP_MEAN_PCT, e
+    z = []                          # and sigma stays honest with the ground-ray rows among them
+    for pr in cheap_pairs:
+        for f, t in zip(locate_pair(pr.rig, pr.left, pr.right, pr.labelled_boxes()), pr.labelled_truth()):
+            if f.ok and RANGE_M[0] <= t.distance_m <= RANGE_M[1]:
+                z.append((f.distance_m - t.distance_m) / f.sigma_distance_m)
+    rms = math.sqrt(np.mean(np.square(z)))
+    assert SIGMA_RMS_RANGE[0] <= rms <= SIGMA_RMS_RANGE[1], rms
     naive, _, _ = errors(cheap_pairs, method="naive")
     assert naive.mean() > 1.5 * e.mean()          # the seeds' single pixel is clearly worse
 
@@ -174,7 +181,7 @@ BAD_OPTIONS = {
     "sigma_d_scale": 0.0, "sigma_surface_frac": -1.0, "sigma_stat_scale": float("inf"),
     "sigma_sgbm_floor_px": -1.0, "preset": "fast", "ground_step_px": 0, "prior_factor": -1.0,
     "max_sigma_rel": 0.0, "robust_passes": 1.5, "block_passes": -1, "column_check_px": -0.5,
-    "column_check_rel": -0.1, "robust_k": 0.0, "robust_min_frac": 1.5, "ground_check": 1,
+    "column_check_rel": -0.1, "robust_k": 0.0, "robust_min_frac": 1.5, "ground_check": 1, "ground_ray_fallback": "no",
     "ground_sigma_m": -0.01, "ground_check_min": -1, "ground_model_min": 2, "ground_check_chi": -1.0,
 }
 
@@ -257,18 +264,92 @@ def test_small_images_fail_as_status_not_wrong_numbers():
 
 
 MOUNT_ERRORS = (Mount(1.05, 0.0, 0.0), Mount(1.0, 1.5, 0.0), Mount(1.0, 0.0, 1.0))
-MOUNT_ERROR_LOST_MAX = 3           # trunks (of ~70) the ground-ray check may lose to a wrong mount
+MOUNT_ERROR_LOST_MAX = 3           # stereo-measured trunks (of ~100) the ground-ray check may lose to a wrong mount
 
 
 @pytest.mark.slow
 def test_ground_check_tolerates_a_wrong_mount():
     """A mount 5 cm too high, 1.5 deg pitch or 1 deg roll off shifts, tilts or scales every
-    trunk's ground disparity alike: the check fits that per pair and does not reject trunks."""
+    trunk's ground disparity alike: the check fits that per pair and does not reject trunks
+    measured by stereo; the rows that fall back on the ground ray (fewer with a wrong mount:
+    the shared error is less certain) keep an honest sigma."""
     pairs = [simcache.orchard_pair("example", s, size=SIGMA_SIZE) for s in SIGMA_SEEDS[:12]]
 
     def n_ok(mount):
-        return sum(f.ok for pr in pairs
-                   for f in locate_pair(pr.rig, pr.left, pr.right, pr.labelled_boxes(), mount=mount))
+        n, z = 0, []
+        for pr in pairs:
+            for f, t in zip(locate_pair(pr.rig, pr.left, pr.right, pr.labelled_boxes(), mount=mount),
+                            pr.labelled_truth()):
+                if f.ok and "ground_ray" in f.flag_set:
+                    z.append((f.distance_m - t.distance_m) / f.sigma_distance_m)
+                n += f.ok and "ground_ray" not in f.flag_set
+        assert not z or math.sqrt(np.mean(np.square(z))) <= SIGMA_RMS_RANGE[1], (mount, z)
+        return n
     base = n_ok(None)
     for m in MOUNT_ERRORS:
         assert n_ok(m) >= base - MOUNT_ERROR_LOST_MAX, m
+
+
+def _ray_check(rect, uc, d_front, d_ground, sigma):
+    from stereoloc.ground import ground_from_mount, ground_ray_check
+
+    o = LocateOptions()
+    return ground_ray_check(rect, ground_from_mount(Mount(1.0, 0.0, 0.0)), uc, d_front, d_ground, sigma,
+                            box_sigma_px=o.box_sigma_px, ground_sigma_m=o.ground_sigma_m,
+                            min_trunks=o.ground_check_min, model_min=o.ground_model_min,
+                            chi=o.ground_check_chi)
+
+
+RAY_GOOD = 10                      # trunks on the ground, with a shared mount error
+RAY_BIAS_PX = (1.5, 2.5, 4.0, 5.0)  # planted biased boxes (a truncated box: +5 px) among them
+
+
+def test_ground_ray_check_rejects_exactly_the_planted_outliers():
+    """A shared mount error (pitch: a shift, roll: a tilt across the image) and noise on ten
+    trunks, plus four boxes 1.5-5 px off: exactly those four are inflated, and every good
+    trunk's verdict is the same with or without them (judged against a robust consensus of
+    the others, not a fit they can pull)."""
+    from stereoloc.rectification import rectify
+    from stereoloc.sim import example_rig
+
+    rect = rectify(example_rig())
+    rng = np.random.default_rng(3)
+    n = RAY_GOOD + len(RAY_BIAS_PX)
+    uc = rng.uniform(50, 1230, n)
+    dg = rng.uniform(6, 14, n)             # far trunks: the ground ray is precise (2 cm of ground: 0.3 px)
+    sigma = np.full(n, 0.04)
+    # a mount 0.2 deg pitch and 1 deg roll off (1 m high): the ground disparity error they share
+    shared = rect.fB_px_m * np.radians(0.2 + 1.0 * (uc - rect.cx_px) / rect.fx_px)
+    df = dg + shared + rng.normal(0, 0.02, n) + dg * rng.normal(0, 0.01, n)   # + 1 cm of ground
+    df[RAY_GOOD:] += RAY_BIAS_PX
+    together = _ray_check(rect, uc, df, dg, sigma)
+    assert [c[1] for c in together] == [False] * RAY_GOOD + [True] * len(RAY_BIAS_PX)
+    assert all(s >= 0.8 * b for (s, *_), b in zip(together[RAY_GOOD:], RAY_BIAS_PX))
+    good_only = _ray_check(rect, uc[:RAY_GOOD], df[:RAY_GOOD], dg[:RAY_GOOD], sigma[:RAY_GOOD])
+    assert [c[:2] for c in together[:RAY_GOOD]] == [c[:2] for c in good_only]
+
+
+def test_ground_ray_check_needs_a_consensus():
+    """Four trunks that agree on nothing (0, 2.5, 5, 7.5 px off the ground ray): no shared error can
+    be estimated, so nothing is judged; three that agree judge the fourth."""
+    from stereoloc.rectification import rectify
+    from stereoloc.sim import example_rig
+
+    rect = rectify(example_rig())
+    uc, dg, sigma = [200.0, 500.0, 800.0, 1100.0], np.array([10.0, 15.0, 20.0, 25.0]), [0.04] * 4
+    assert not any(c[1] for c in _ray_check(rect, uc, dg + [0.0, 2.5, 5.0, 7.5], dg, sigma))
+    assert [c[1] for c in _ray_check(rect, uc, dg + [0.0, 0.01, -0.01, 2.0], dg, sigma)] == [False] * 3 + [True]
+
+
+def test_ground_ray_fallback_rows(cheap_pairs):
+    """The cheap rig's narrow far trunks the stereo match gives up on take the ground ray's depth
+    (status ok, flag ground_ray beside the match's failure, finite sigma); switched off, they
+    are no_depth again and no row carries the flag."""
+    on = [f for pr in cheap_pairs for f in locate_pair(pr.rig, pr.left, pr.right, pr.labelled_boxes())]
+    off = [f for pr in cheap_pairs for f in locate_pair(pr.rig, pr.left, pr.right, pr.labelled_boxes(),
+                                                         options=LocateOptions(ground_ray_fallback=False))]
+    ray = [k for k, f in enumerate(on) if "ground_ray" in f.flag_set]
+    assert ray and all(on[k].ok and math.isfinite(on[k].sigma_distance_m) for k in ray)
+    assert all(off[k].status == "no_depth" for k in ray)
+    assert not any("ground_ray" in f.flag_set for f in off)
+    assert all(a.ok for a, b in zip(on, off) if b.ok)      # the fallback never costs a stereo row
