@@ -34,7 +34,7 @@ _LAZY = {
     "load_detector": "stereoloc.detectors",
     # localisation and ground
     "locate_pair": "stereoloc.localisation", "TrunkFix": "stereoloc.fixes",
-    "LocateOptions": "stereoloc.localisation",
+    "LocateOptions": "stereoloc.locate_options",
     "ground_from_mount": "stereoloc.ground", "fit_ground_plane": "stereoloc.ground",
     # evaluation and navigation
     "evaluate": "stereoloc.evaluation", "navline_ground": "stereoloc.navline",

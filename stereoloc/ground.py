@@ -257,9 +257,8 @@ def ground_ray_check(rect, ground: GroundModel, uc_px, d_front_px, d_ground_px, 
     error: ``sigma_d^2 = max(sigma_d^2, r^2 - sigma_p^2)``, when ``r^2`` exceeds ``chi^2``
     combined variances. With fewer than ``min_trunks`` usable trunks nothing is checked.
 
-    (Re-matching such a trunk with the search limited near the ground ray's disparity was
-    tried: the sub-pixel alignment returns to the same optimum, so the disagreement is a biased
-    match, not a wrong integer peak; the honest answer is the larger sigma.)
+    (Re-matching near the ground ray's disparity returns to the same optimum: a biased match,
+    not a wrong peak, so the honest answer is the larger sigma.)
 
     Parameters
     ----------
@@ -316,8 +315,24 @@ def ground_ray_check(rect, ground: GroundModel, uc_px, d_front_px, d_ground_px, 
         return pred
 
     need_min = max(1, min_trunks - 1)
+    _judge_measured(out, idx, X, r, s_p2, s_d, d_ground_px, predict, chi, max(need_min, 2, n // 2))
+    # trunks without a measured disparity: the ground ray's alone, from all measured ones
+    rest = [k for k, dg in enumerate(d_ground_px) if math.isfinite(dg) and k not in set(idx)]
+    if rest:
+        Xr, s_pr = design(rest)
+        for j, k in enumerate(rest):
+            pred = predict(None, Xr[j], max(need_min, 2, (n + 1) // 2))
+            if pred is not None:
+                out[k] = out[k][:2] + (float(d_ground_px[k]) + pred[0], math.sqrt(s_pr[j] + pred[1]))
+    return out
+
+
+def _judge_measured(out, idx, X, r, s_p2, s_d, d_ground_px, predict, chi, need) -> None:
+    """Step 2-3 of :func:`ground_ray_check` for the measured trunks ``idx``: each against the
+    shared error predicted from the others (``need``: the consensus it must have, half the
+    others); ``out[k]`` becomes (sigma, inflated, ground-ray disparity, its sigma)."""
     for i, k in enumerate(idx):
-        pred = predict(i, X[i], max(need_min, 2, n // 2))     # n // 2 = ceil((n - 1) / 2): half the others
+        pred = predict(i, X[i], need)
         if pred is None:
             continue
         e, v_pred = r[i] - pred[0], pred[1]
@@ -328,15 +343,6 @@ def ground_ray_check(rect, ground: GroundModel, uc_px, d_front_px, d_ground_px, 
             out[k] = (math.sqrt(excess), True) + ray
         else:
             out[k] = out[k][:2] + ray
-    # trunks without a measured disparity: the ground ray's alone, from all measured ones
-    rest = [k for k, dg in enumerate(d_ground_px) if math.isfinite(dg) and k not in set(idx)]
-    if rest:
-        Xr, s_pr = design(rest)
-        for j, k in enumerate(rest):
-            pred = predict(None, Xr[j], max(need_min, 2, (n + 1) // 2))
-            if pred is not None:
-                out[k] = out[k][:2] + (float(d_ground_px[k]) + pred[0], math.sqrt(s_pr[j] + pred[1]))
-    return out
 
 
 _MAX_HYPOTHESES = 2000
