@@ -173,6 +173,49 @@ def test_grey_decoding_matches_grey_in_memory(pairs, serial):
         assert np.all(want[m] == got[c].to_numpy()[m]), c
 
 
+def test_batch_rows_equal_the_plain_read_decode_locate_path(pairs, serial, tmp_path):
+    """Every row of every pair, every column, exactly: the batch's reading (one open per image, the
+    box folder looked up once per process) gives the rows of the plain path (``np.fromfile`` +
+    ``cv2.imdecode`` grey, ``read_boxes``, ``locate_pair``) written by the same writer."""
+    import cv2
+
+    from stereoloc.io.boxes import read_boxes
+    from stereoloc.io.rig import load_rig
+    from stereoloc.io.trunks import write_trunks
+    from stereoloc.localisation import locate_pair
+
+    d, names = pairs
+    rig = load_rig(d / "rig.yaml")
+    want = []
+    for n in names:
+        grey = [cv2.imdecode(np.fromfile(str(d / "img" / m), np.uint8), cv2.IMREAD_GRAYSCALE)
+                for m in (n, n.replace("left", "right"))]
+        boxes = list(read_boxes(d / "boxes" / n.replace(".jpg", ".xml")))
+        want += locate_pair(rig, grey[0], grey[1], boxes, image_name=n, mount=rig.mount)
+    ref = write_trunks(tmp_path / "ref.parquet", want)
+    assert len(want) == len(_frame(serial)) > 0
+    assert_same_rows(serial, ref)                        # tol 0: bit for bit
+
+
+def test_read_image_faults_name_the_file(tmp_path):
+    from stereoloc.errors import FileFormatError
+    from stereoloc.io.images import read_image
+
+    with pytest.raises(FileFormatError, match="no such file") as e:
+        read_image(tmp_path / "missing.jpg")
+    assert "missing.jpg" in str(e.value)
+    with pytest.raises(FileFormatError, match="no such file"):
+        read_image(tmp_path)                             # a folder
+    (tmp_path / "empty.jpg").write_bytes(b"")
+    with pytest.raises(FileFormatError, match="not a readable image"):
+        read_image(tmp_path / "empty.jpg")
+    if os.geteuid() != 0:                                # root reads a file of mode 000
+        (tmp_path / "locked.jpg").write_bytes(b"x")
+        (tmp_path / "locked.jpg").chmod(0)
+        with pytest.raises(FileFormatError, match="could not read it"):
+            read_image(tmp_path / "locked.jpg")
+
+
 def test_bad_pair_is_reported_by_name_and_the_rest_processed(cli, pairs, tmp_path):
     d, names = pairs
     bad = tmp_path / "bad"

@@ -40,7 +40,7 @@ class ChunkOutcome:
     n_pairs: int
 
 
-_CACHE: dict = {}      # per process: token -> (rect, detector)
+_CACHE: dict = {}      # per process: token -> (rect, detector); (token, "boxes") -> box folder
 
 
 @dataclass(frozen=True)
@@ -90,6 +90,14 @@ class LocateJob:
             st = _CACHE[self.token] = (rectify(self.rig), det)
         return st
 
+    def _box_dir(self):
+        """The ``--boxes`` folder, or None when it is one file: asked once per process, not once
+        per pair (a stat on a shared filesystem is not free)."""
+        key = (self.token, "boxes")
+        if key not in _CACHE:
+            _CACHE[key] = Path(self.boxes) if self.boxes is not None and Path(self.boxes).is_dir() else None
+        return _CACHE[key]
+
     def load(self, item):
         """``(left, right, left_path or None)`` of one item (decoded, grey if ``self.grey``)."""
         from ..io.images import read_image
@@ -107,6 +115,7 @@ class LocateJob:
 
         set_compute_threads(self.threads)
         rect, det = self._state()
+        box_dir = self._box_dir()
         fixes, failures = [], []
         items = list(chunk.items)
         pool = None
@@ -125,7 +134,7 @@ class LocateJob:
                         left, right, left_path = cur.result()
                     else:
                         left, right, left_path = self.load(item)
-                    fixes.extend(self.locate(rect, det, name, left, right, left_path))
+                    fixes.extend(self.locate(rect, det, name, left, right, left_path, box_dir))
                 except StereolocError as e:
                     if not self.batch:
                         raise
@@ -136,8 +145,9 @@ class LocateJob:
         return ChunkOutcome(chunk.index, chunk.key, tuple(fixes), tuple(failures), len(items))
 
     # -- one pair ----------------------------------------------------------------------------
-    def locate(self, rect, det, name, left, right, left_path):
-        """The fixes of one decoded pair (and its --annotate/--ply outputs)."""
+    def locate(self, rect, det, name, left, right, left_path, box_dir=False):
+        """The fixes of one decoded pair (and its --annotate/--ply outputs); ``box_dir``: the
+        ``--boxes`` folder, None when it is one file, False to look (see :meth:`_box_dir`)."""
         from ..errors import StereolocError
         from ..localisation import locate_pair
 
@@ -145,9 +155,11 @@ class LocateJob:
             from .locate import _box_file_for, _read_box_file
 
             bfile = Path(self.boxes)
-            if bfile.is_dir():
+            if box_dir is False:
+                box_dir = self._box_dir()
+            if box_dir is not None:
                 stem = Path(name).stem
-                bfile = _box_file_for(bfile, stem)
+                bfile = _box_file_for(box_dir, stem)
                 if bfile is None:
                     raise StereolocError(f"no box file named {stem}.xml/.txt/.json/.csv",
                                          source=self.boxes)

@@ -22,9 +22,13 @@ def read_image(path: str | os.PathLike, *, grayscale: bool = False) -> np.ndarra
     import cv2
 
     p = Path(path)
-    if not p.is_file():
-        raise FileFormatError("no such file", source=p)
-    data = np.fromfile(str(p), dtype=np.uint8)
+    try:               # one open, no separate stat: a batch reads two images a pair
+        with open(p, "rb") as fh:
+            data = np.frombuffer(fh.read(), dtype=np.uint8)
+    except (FileNotFoundError, IsADirectoryError, NotADirectoryError):
+        raise FileFormatError("no such file", source=p) from None
+    except OSError as e:
+        raise FileFormatError(f"could not read it ({e.strerror or e})", source=p) from None
     img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE if grayscale else cv2.IMREAD_COLOR) if data.size else None
     if img is None:
         raise FileFormatError("not a readable image", source=p)
