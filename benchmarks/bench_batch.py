@@ -17,7 +17,10 @@ cost is ``(T(N) - T(N_SMALL)) / (N - N_SMALL)``; medians of repeats (wall-clock:
 throughput on the machine as it is; the CPU time of all the processes involved -- locate, its
 worker pool, the Dask workers -- is shown beside it, a cost that other jobs on a shared machine
 inflate less). The distance errors of match and naive on the same pairs
-(trunks 3-9 m) show they are compared at their accuracy.
+(trunks 3-9 m) show they are compared at their accuracy, and every match configuration's CSV is
+checked byte for byte against the plain in-process path (np.fromfile + cv2.imdecode grey,
+read_boxes, locate_pair, the same writer). A table of JPEG decoders (CPU per image, and whether
+their pixels are OpenCV grey's) shows what decoding costs and what another decoder would save.
 
 Targets (issue 14): per-pair cost >= 10x lower than naive; default workers >= 1.7x the
 throughput of one; the Dask cluster within 10 % of the local default-workers run.
@@ -113,20 +116,73 @@ def errors(out: Path, truth) -> tuple[float, int, int]:
     return (float(np.mean(errs)) if errs else float("nan")), n_ok, n_all
 
 
-def decode_ms(path: Path, repeats: int = 30):
+def decode_ms(paths, repeats: int = 2):
+    """Median CPU ms to decode one image (1 thread), per decoder, and whether each gives the
+    pixels of ``cv2.imdecode(IMREAD_GRAYSCALE)`` (what the batch uses with boxes) on every file.
+
+    ``REDUCED_GRAYSCALE_8`` (1/8 scale: entropy decoding + DC only) is not a candidate (locate needs
+    full resolution); it bounds what decoding only some rows could save: every row's entropy
+    data must be decoded anyway. PIL and PyTurboJPEG are measured when importable."""
     import cv2
 
-    data = np.fromfile(str(path), np.uint8)
-    out = {}
-    for name, flag in (("grey", cv2.IMREAD_GRAYSCALE), ("colour", cv2.IMREAD_COLOR)):
-        cv2.setNumThreads(1)
-        ts = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            cv2.imdecode(data, flag)
-            ts.append(time.perf_counter() - t0)
-        out[name] = 1000 * statistics.median(ts)
-    return out
+    cv2.setNumThreads(1)
+    decoders = {"OpenCV grey (batch default)": lambda b: cv2.imdecode(b, cv2.IMREAD_GRAYSCALE),
+                "OpenCV colour": lambda b: cv2.imdecode(b, cv2.IMREAD_COLOR),
+                "OpenCV 1/8 grey (entropy floor)": lambda b: cv2.imdecode(b, cv2.IMREAD_REDUCED_GRAYSCALE_8)}
+    try:
+        import io
+
+        from PIL import Image
+
+        def pil_grey(b):
+            im = Image.open(io.BytesIO(b.tobytes()))
+            im.draft("L", im.size)
+            return np.asarray(im if im.mode == "L" else im.convert("L"))
+
+        decoders["PIL draft('L')"] = pil_grey
+    except ImportError:
+        pass
+    try:
+        from turbojpeg import TJPF_GRAY, TurboJPEG
+
+        tj = TurboJPEG()
+        decoders["PyTurboJPEG grey"] = lambda b: tj.decode(b.tobytes(), pixel_format=TJPF_GRAY)[..., 0]
+    except (ImportError, RuntimeError, OSError):
+        pass
+    ts = {k: [] for k in decoders}
+    same = {k: True for k in decoders}
+    for _ in range(repeats):               # interleaved per file
+        for p in paths:
+            data = np.fromfile(str(p), np.uint8)
+            ref = None
+            for name, dec in decoders.items():
+                t0 = time.process_time()
+                img = dec(data)
+                ts[name].append(time.process_time() - t0)
+                ref = img if ref is None else ref
+                same[name] &= img.shape == ref.shape and bool(np.array_equal(img, ref))
+    return {k: (1000 * statistics.median(v), same[k]) for k, v in ts.items()}
+
+
+def reference_csv(folder: Path, rig_path: Path, out: Path) -> Path:
+    """locate's rows on ``folder``'s pairs by the plain path, in this process: np.fromfile +
+    cv2.imdecode grey, read_boxes, locate_pair, written by the one writer (the batch's output must
+    equal it byte for byte)."""
+    import cv2
+
+    from stereoloc.io.boxes import read_boxes
+    from stereoloc.io.rig import load_rig
+    from stereoloc.io.trunks import write_trunks
+    from stereoloc.localisation import locate_pair
+
+    rig = load_rig(rig_path)
+    fixes = []
+    for lp in sorted((folder / "img").glob("left*.jpg")):
+        grey = [cv2.imdecode(np.fromfile(str(p), np.uint8), cv2.IMREAD_GRAYSCALE)
+                for p in (lp, lp.with_name(lp.name.replace("left", "right")))]
+        boxes = list(read_boxes(folder / "boxes" / (lp.stem + ".xml")))
+        fixes += locate_pair(rig, grey[0], grey[1], boxes, image_name=lp.name, mount=rig.mount)
+    return write_trunks(out, fixes)
 
 
 def main(argv=None) -> int:
@@ -153,7 +209,9 @@ def main(argv=None) -> int:
         save_rig(rig, tmp / "rig.yaml")
         truth = write_pairs(tmp / "big", scenes, n_big)
         write_pairs(tmp / "small", scenes, N_SMALL)
-        dec = decode_ms(tmp / "big" / "img" / "left0000.jpg")
+        dec = decode_ms([tmp / "big" / "img" / f"{side}{k:04d}.jpg" for k in range(2 * n_scenes)
+                         for side in ("left", "right")])
+        ref_csv = reference_csv(tmp / "big", tmp / "rig.yaml", tmp / "reference.csv")
         cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                                dashboard_address=None, worker_dashboard_address=None)
         from distributed import Client
@@ -168,19 +226,24 @@ def main(argv=None) -> int:
         }
         times = {k: {"big": [], "small": []} for k in configs}
         cpu = {k: {"big": [], "small": []} for k in configs}
+        identical = {}
         try:
             for _ in range(repeats):          # interleaved, so a load change hits every config alike
                 for name, extra in configs.items():
                     for size in ("small", "big"):
-                        out = tmp / f"out-{size}.csv"
+                        out = tmp / f"out-{size}-{list(configs).index(name)}.csv"
                         wall, cpu_s = run_locate(tmp / size, tmp / "rig.yaml", out, extra,
                                                  client if "--scheduler" in extra else None)
                         times[name][size].append(wall)
                         cpu[name][size].append(cpu_s)
+                    big_csv = tmp / f"out-big-{list(configs).index(name)}.csv"
                     if name.startswith("naive"):
-                        acc_naive = errors(tmp / "out-big.csv", truth)
-                    elif name == "match, default workers":
-                        acc_match = errors(tmp / "out-big.csv", truth)
+                        acc_naive = errors(big_csv, truth)
+                    else:
+                        if name == "match, default workers":
+                            acc_match = errors(big_csv, truth)
+                        identical[name] = identical.get(name, True) and \
+                            big_csv.read_bytes() == ref_csv.read_bytes()
         finally:
             client.close()
             cluster.close()
@@ -206,8 +269,10 @@ def main(argv=None) -> int:
              f"{n_big} pairs ({n_scenes} rendered scenes re-used) and a {N_SMALL}-pair folder for the "
              f"start-up cost; per-pair = (T({n_big}) - T({N_SMALL})) / {n_big - N_SMALL}, medians of "
              f"{repeats} interleaved runs, wall-clock, {os.cpu_count()} cores; load average "
-             f"{load0:.1f} before, {load1:.1f} after (other jobs share this machine). JPEG decode "
-             f"of one image, 1 thread: grey {dec['grey']:.1f} ms, colour {dec['colour']:.1f} ms.", "",
+             f"{load0:.1f} before, {load1:.1f} after (other jobs share this machine).", "",
+             "| JPEG decoder (one 1280x720 image, 1 thread) | CPU ms | pixels = OpenCV grey's |",
+             "|---|---:|---|",
+             *(f"| {k} | {ms:.2f} | {'yes' if same else 'no'} |" for k, (ms, same) in dec.items()), "",
              f"| configuration | ms per pair | pairs/s | start-up + {N_SMALL} pairs (s) | naive / this "
              "| CPU ms per pair | naive / this (CPU) |",
              "|---|---:|---:|---:|---:|---:|---:|"]
@@ -225,7 +290,10 @@ def main(argv=None) -> int:
               f"{TARGET_SCALING:g}x: {ok(scaling >= TARGET_SCALING)})",
               f"- local Dask cluster vs default workers: **{100 * dask_rel:+.1f} %** per-pair cost "
               f"(target within {100 * TARGET_DASK:.0f} %: {ok(dask_rel <= TARGET_DASK)}); in CPU time "
-              f"per pair {100 * (per_cpu[dask_name] / per_cpu['match, default workers'] - 1):+.1f} %"]
+              f"per pair {100 * (per_cpu[dask_name] / per_cpu['match, default workers'] - 1):+.1f} %",
+              "- rows of every match configuration byte-identical to the plain in-process path "
+              "(np.fromfile + cv2.imdecode grey, read_boxes, locate_pair, the same CSV writer): "
+              + ", ".join(f"{k}: {'yes' if v else 'NO'}" for k, v in identical.items())]
     print("\n".join(lines))
     return 0
 
