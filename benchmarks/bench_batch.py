@@ -20,7 +20,9 @@ inflate less). The distance errors of match and naive on the same pairs
 (trunks 3-9 m) show they are compared at their accuracy, and every match configuration's CSV is
 checked byte for byte against the plain in-process path (np.fromfile + cv2.imdecode grey,
 read_boxes, locate_pair, the same writer). A table of JPEG decoders (CPU per image, and whether
-their pixels are OpenCV grey's) shows what decoding costs and what another decoder would save.
+their pixels are OpenCV grey's) shows what decoding costs and what another decoder would save,
+and a table of the steps of one pair in one process (reading, decoding, box file, locate_pair)
+shows where the rest of a pair's CPU goes.
 
 Targets (issue 14): per-pair cost >= 10x lower than naive; default workers >= 1.7x the
 throughput of one; the Dask cluster within 10 % of the local default-workers run.
@@ -185,6 +187,40 @@ def reference_csv(folder: Path, rig_path: Path, out: Path) -> Path:
     return write_trunks(out, fixes)
 
 
+def breakdown_ms(folder: Path, rig_path: Path, repeats: int = 2) -> dict:
+    """Median CPU ms a pair of each step of the batch's work on ``folder``, in this process with
+    one OpenCV thread (what one worker does): reading the two images' bytes, decoding them grey,
+    finding and reading the box file, ``locate_pair``."""
+    import cv2
+
+    from stereoloc.cli.locate import _box_file_for, _read_box_file
+    from stereoloc.io.rig import load_rig
+    from stereoloc.localisation import locate_pair
+    from stereoloc.rectification import rectify
+
+    cv2.setNumThreads(1)
+    rig = load_rig(rig_path)
+    rect = rectify(rig)
+    ts = {"read the image bytes": [], "decode grey": [], "find + read the box file": [],
+          "locate_pair": []}
+    clock = time.process_time
+    for _ in range(repeats):
+        for lp in sorted((folder / "img").glob("left*.jpg")):
+            paths = (lp, lp.with_name(lp.name.replace("left", "right")))
+            t0 = clock()
+            data = [np.frombuffer(p.read_bytes(), np.uint8) for p in paths]
+            t1 = clock()
+            grey = [cv2.imdecode(b, cv2.IMREAD_GRAYSCALE) for b in data]
+            t2 = clock()
+            dets = _read_box_file(_box_file_for(folder / "boxes", lp.stem), grey[0], lp)
+            t3 = clock()
+            locate_pair(rig, grey[0], grey[1], dets, rect=rect, image_name=lp.name, mount=rig.mount)
+            t4 = clock()
+            for k, dt in zip(ts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
+                ts[k].append(dt)
+    return {k: 1000 * statistics.median(v) for k, v in ts.items()}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer pairs and repeats (smoke run)")
@@ -212,6 +248,7 @@ def main(argv=None) -> int:
         dec = decode_ms([tmp / "big" / "img" / f"{side}{k:04d}.jpg" for k in range(2 * n_scenes)
                          for side in ("left", "right")])
         ref_csv = reference_csv(tmp / "big", tmp / "rig.yaml", tmp / "reference.csv")
+        steps = breakdown_ms(tmp / "big", tmp / "rig.yaml", repeats=1 if args.quick else 2)
         cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                                dashboard_address=None, worker_dashboard_address=None)
         from distributed import Client
@@ -273,6 +310,8 @@ def main(argv=None) -> int:
              "| JPEG decoder (one 1280x720 image, 1 thread) | CPU ms | pixels = OpenCV grey's |",
              "|---|---:|---|",
              *(f"| {k} | {ms:.2f} | {'yes' if same else 'no'} |" for k, (ms, same) in dec.items()), "",
+             "| step of one pair (in one process, 1 thread) | CPU ms |", "|---|---:|",
+             *(f"| {k} | {ms:.2f} |" for k, ms in steps.items()), "",
              f"| configuration | ms per pair | pairs/s | start-up + {N_SMALL} pairs (s) | naive / this "
              "| CPU ms per pair | naive / this (CPU) |",
              "|---|---:|---:|---:|---:|---:|---:|"]
