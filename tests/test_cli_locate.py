@@ -116,7 +116,8 @@ def test_empty_box_file_gives_no_rows(cli, pair_files, tmp_path):
 
 
 @pytest.mark.parametrize("case,needle", [
-    ("size", "calibrated for"),
+    ("size", "small.png: image is 200x"),          # names the file, not just "left"
+    ("size_right", "small.png: image is 200x"),
     ("unreadable", "not a readable image"),
     ("yolo_no_image", "no such file"),
     ("no_right", "--right"),
@@ -135,6 +136,9 @@ def test_bad_inputs_exit_2_with_one_line(cli, pair_files, tmp_path, case, needle
     if case == "size":
         write_image(tmp_path / "small.png", pr.left[:, :200])
         argv = rig + ["--left", tmp_path / "small.png", "--right", d / "right01.png", "--boxes", d / "boxes.xml"]
+    elif case == "size_right":
+        write_image(tmp_path / "small.png", pr.right[:, :200])
+        argv = rig + ["--left", d / "left01.png", "--right", tmp_path / "small.png", "--boxes", d / "boxes.xml"]
     elif case == "unreadable":
         (tmp_path / "bad.png").write_bytes(b"not an image")
         argv = rig + ["--left", tmp_path / "bad.png", "--right", d / "right01.png", "--boxes", d / "boxes.xml"]

@@ -136,6 +136,7 @@ class LocateJob:
                         left, right, left_path = self.load(item)
                     fixes.extend(self.locate(rect, det, name, left, right, left_path, box_dir))
                 except StereolocError as e:
+                    _name_the_image(e, item)
                     if not self.batch:
                         raise
                     failures.append((name, str(e)))
@@ -168,8 +169,11 @@ class LocateJob:
             dets = _read_box_file(bfile, left, left_path, check_size=size_ok)
         else:
             dets = list(det.detect_pair(left, right))
+        opts = self.options
+        if det is not None and getattr(det, "box_bottom_from_depth", False):
+            opts = opts.replace(ground_ray_fallback=False)
         fixes = locate_pair(self.rig, left, right, dets, method=self.method, ground=self.ground,
-                            rect=rect, image_name=name, mount=self.mount, options=self.options)
+                            rect=rect, image_name=name, mount=self.mount, options=opts)
         if self.annotate:
             from ..io.images import write_image
             from ..plots.annotate import annotate_image
@@ -185,3 +189,11 @@ class LocateJob:
             out = Path(self.ply)
             write_ply((out / (Path(name).stem + ".ply")) if self.batch else out, pts, cols)
         return fixes
+
+
+def _name_the_image(e, item) -> None:
+    """An error about the ``left`` or ``right`` image array (its size, say) names the file."""
+    if e.source is None and e.field in ("left", "right"):
+        _name, lp, rp = item
+        path = rp if e.field == "right" and rp is not None else lp
+        e.source, e.field = str(path), None

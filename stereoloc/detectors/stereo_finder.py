@@ -500,6 +500,11 @@ class StereoTrunkFinder:
     """
 
     names = {0: "trunk"}
+    #: Its boxes' bottom edges are its own depth estimate put on the ground, not image evidence
+    #: of the contact: ``locate`` must not take the ground ray's depth from them
+    #: (``LocateOptions.ground_ray_fallback``), which would only return the finder's estimate
+    #: with an exact box's sigma.
+    box_bottom_from_depth = True
 
     def __init__(self, rig, config: StereoFinderConfig | None = None):
         if rig is None:
