@@ -26,8 +26,9 @@ def _poses(n=15):
     return [np.array([0.05 * math.sin(i / 3), 0.32 * i, math.radians(2.0 * math.sin(i / 4))]) for i in range(n)]
 
 
-def _synthetic(rng=None, sigma_r=0.02, sigma_t=0.005):
-    """Observations of a synthetic drive; noise-free without ``rng``."""
+def _synthetic(rng=None, sigma_r=0.02, sigma_t=0.005, scale=0.0):
+    """Observations of a synthetic drive; noise-free without ``rng``; every range times
+    ``1 + scale`` (a common range scale error, bearings unchanged)."""
     trees, poses = _trees(), _poses()
     pairs = []
     for i, p in enumerate(poses):
@@ -40,6 +41,7 @@ def _synthetic(rng=None, sigma_r=0.02, sigma_t=0.005):
         et = np.stack([np.cos(b), -np.sin(b)], 1)
         if rng is not None:
             q = q + er * rng.normal(0, sigma_r, (len(q), 1)) + et * rng.normal(0, sigma_t, (len(q), 1))
+        q = q * (1.0 + scale)
         cov = sigma_r ** 2 * er[:, :, None] * er[:, None] + sigma_t ** 2 * et[:, :, None] * et[:, None]
         n = len(vis)
         pairs.append(PairObservations(i, f"{i:06d}", vis, q, cov, np.linalg.norm(q, axis=1),
@@ -93,6 +95,60 @@ def test_map_sigma_is_calibrated_by_monte_carlo():
     assert len(z) > 150
     zr = float(np.sqrt(np.mean(z ** 2)))
     assert 0.8 < zr < 1.25, zr
+
+
+def _tree_z(m, trees):
+    z = []
+    for t in m.trees:
+        k = np.argmin(np.hypot(trees[:, 0] - t.x_m, trees[:, 1] - t.z_m))
+        if t.status == "ok":
+            z.append(((t.x_m - trees[k, 0]) / t.sigma_x_m, (t.z_m - trees[k, 1]) / t.sigma_z_m))
+    return np.array(z)
+
+
+def test_common_range_scale_error_is_in_the_map_sigma():
+    """A range scale error drawn per drive (σ 1 %, bearings exact): the map's σ with
+    ``range_scale_sigma`` cover it (RMS err/σ of the trees near 1); without, they do not."""
+    sigma_s = 0.01
+    with_s, without = [], []
+    for seed in range(12):
+        rng = np.random.default_rng(300 + seed)
+        s = rng.normal(0.0, sigma_s)
+        trees, poses, pairs = _synthetic(rng, scale=s)
+        for opts, out in ((GraphOptions(obs_correlation=0.0, range_scale_sigma=sigma_s), with_s),
+                          (GraphOptions(obs_correlation=0.0), without)):
+            m = build_map(pairs, options=MapOptions(graph=opts))
+            out.append(_tree_z(m, trees))
+            # the first pose is M: the scale term grows from 0 with the distance from it
+            if out is with_s:
+                assert m.trajectory[0].sigma_z_m < 1e-3
+                assert m.trajectory[-1].sigma_z_m > 0.8 * sigma_s * poses[-1][1]
+    zr = float(np.sqrt(np.mean(np.concatenate(with_s) ** 2)))
+    zr0 = float(np.sqrt(np.mean(np.concatenate(without) ** 2)))
+    assert 0.7 < zr < 1.4, zr
+    assert zr0 > 2.0, zr0
+
+
+def test_with_scale_uncertainty_adds_the_scaled_map_covariance():
+    from stereoloc.mapping import MapEstimate, with_scale_uncertainty
+
+    poses = np.array([[0.0, 0.0, 0.0], [0.3, 4.0, 0.1]])
+    trees = np.array([[1.5, 3.0], [-1.5, 10.0]])
+    est = MapEstimate(poses, np.tile(np.eye(3) * 1e-4, (2, 1, 1)), trees, np.tile(np.eye(2) * 1e-4, (2, 1, 1)))
+    out = with_scale_uncertainty(est, 0.002)
+    # a position p scaled by 1 + s moves by s p: variance 0.002² p pᵀ on top
+    np.testing.assert_allclose(out.tree_cov[1], np.eye(2) * 1e-4 + 0.002 ** 2 * np.outer(trees[1], trees[1]))
+    np.testing.assert_allclose(out.pose_cov[1, :2, :2], np.eye(2) * 1e-4 + 0.002 ** 2 * np.outer(poses[1, :2], poses[1, :2]))
+    assert out.pose_cov[1, 2, 2] == est.pose_cov[1, 2, 2]          # headings are not scaled
+    np.testing.assert_array_equal(out.pose_cov[0], est.pose_cov[0])  # nor is M's origin
+    assert with_scale_uncertainty(est, 0.0) is est
+
+
+def test_graph_options_reject_a_negative_scale_sigma():
+    from stereoloc.errors import ValidationError
+
+    with pytest.raises(ValidationError, match="range_scale_sigma"):
+        GraphOptions(range_scale_sigma=-0.001)
 
 
 def test_map_of_a_synthetic_drive_counts_each_tree_once():

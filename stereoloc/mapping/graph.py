@@ -15,9 +15,17 @@ Factors, one small named kind each:
 - ``BetweenFactorPose2`` for the given odometry (``odometry_sigma_*``), else a weak motion prior
   (the tracker's motion, σ ``weak_sigma_*``) that only keeps a pair seeing fewer than two trees
   determined.
+
+Not in the graph: a range SCALE error common to every observation of the drive (measured on
+simulated drives as the map's error growing in proportion to the distance from M's origin:
+0.11 % over a 65 m drive). With the bearings unaffected it scales the whole map about M's
+origin, so the trunks alone cannot observe it and no factor could estimate it; its σ
+(``range_scale_sigma``) travels in :class:`MapProblem` and
+:func:`stereoloc.mapping.solve.with_scale_uncertainty` adds it to the marginals.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,6 +54,8 @@ class GraphOptions:
     - ``odometry_sigma_m``, ``odometry_sigma_rel``, ``odometry_sigma_deg``: the given odometry's
       σ per step: ``sigma_m + sigma_rel * step`` on each of x and z, and on the heading.
     - ``weak_sigma_m``, ``weak_sigma_deg``: the weak motion prior without odometry.
+    - ``range_scale_sigma``: relative σ of the drive's common range scale error (see the
+      module's docstring); 0 leaves it out.
     """
 
     robust: str = "huber"
@@ -57,6 +67,7 @@ class GraphOptions:
     odometry_sigma_deg: float = 0.5
     weak_sigma_m: float = 0.5
     weak_sigma_deg: float = 10.0
+    range_scale_sigma: float = 0.0
 
     def __post_init__(self):
         if self.robust not in ("huber", "cauchy", "none"):
@@ -65,6 +76,9 @@ class GraphOptions:
             v = getattr(self, name)
             if not 0.0 <= v < 1.0:
                 raise ValidationError(f"must be in [0, 1), got {v!r}", field=name)
+        if not (math.isfinite(self.range_scale_sigma) and self.range_scale_sigma >= 0.0):
+            raise ValidationError(f"must be finite and >= 0, got {self.range_scale_sigma!r}",
+                                  field="range_scale_sigma")
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,6 +91,7 @@ class MapProblem:
     tree_keys : (T,) int, ``L(j)``
     obs_pair, obs_index, obs_tree : (O,) int, every observation in the graph: its pair, its index
         in that pair's observations, its tree
+    range_scale_sigma : float, the options' common range scale σ (for the marginals)
     """
 
     factors: tuple
@@ -87,6 +102,7 @@ class MapProblem:
     obs_index: np.ndarray
     obs_tree: np.ndarray
     n_trees: int
+    range_scale_sigma: float = 0.0
 
 
 def pose2_from_pose(pose):
@@ -186,4 +202,5 @@ def build_graph(pairs, tracks, *, odometry=None, options: GraphOptions | None = 
     return MapProblem(factors=tuple(factors), values=tuple(values), pose_keys=pose_keys,
                       tree_keys=np.array([L(j) for j in range(tracks.n_trees)], np.int64),
                       obs_pair=np.array(o_pair, int), obs_index=np.array(o_idx, int),
-                      obs_tree=np.array(o_tree, int), n_trees=int(tracks.n_trees))
+                      obs_tree=np.array(o_tree, int), n_trees=int(tracks.n_trees),
+                      range_scale_sigma=float(opts.range_scale_sigma))

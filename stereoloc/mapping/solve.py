@@ -20,7 +20,7 @@ import numpy as np
 from ..errors import ValidationError
 from .graph import MapProblem, pose_from_pose2
 
-__all__ = ["Solution", "MapEstimate", "solve", "read_estimate"]
+__all__ = ["Solution", "MapEstimate", "solve", "read_estimate", "with_scale_uncertainty"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -117,8 +117,27 @@ def solve(problem: MapProblem, *, method: str = "isam2", extra_updates: int = 2,
     raise ValidationError(f"must be isam2 or lm, got {method!r}", field="method")
 
 
+def with_scale_uncertainty(est: MapEstimate, scale_sigma: float) -> MapEstimate:
+    """``est`` with a common range scale error of relative σ ``scale_sigma`` in its covariances.
+
+    A scale error s of every range (bearings unaffected) is the whole map scaled by 1 + s about
+    M's origin (the first pose, fixed): a position p moves by s p, so its covariance gains
+    ``scale_sigma² p pᵀ`` (first order; headings unaffected). The graph's own marginals are kept
+    for what compares nearby trees (the duplicate merge), where the term cancels.
+    """
+    if scale_sigma <= 0.0:
+        return est
+    s2 = float(scale_sigma) ** 2
+    pose_cov = est.pose_cov.copy()
+    p = est.poses[:, :2]
+    pose_cov[:, :2, :2] += s2 * p[:, :, None] * p[:, None, :]
+    t = est.tree_xz
+    return MapEstimate(est.poses, pose_cov, t, est.tree_cov + s2 * t[:, :, None] * t[:, None, :])
+
+
 def read_estimate(problem: MapProblem, solution: Solution, *, covariances: bool = True) -> MapEstimate:
-    """Poses and trees in M with their marginal covariances (NaN where absent)."""
+    """Poses and trees in M with their marginal covariances in the graph (NaN where absent);
+    see :func:`with_scale_uncertainty` for the drive's common scale error."""
     vals, marg = solution.values, solution.marginals
     n, t = len(problem.pose_keys), problem.n_trees
     poses = np.full((n, 3), np.nan)

@@ -18,7 +18,7 @@ import numpy as np
 from ..tracking import TrackOptions, Tracks, track
 from .graph import GraphOptions, build_graph
 from .rows import RowsResult, fit_rows, inventory
-from .solve import read_estimate, solve
+from .solve import read_estimate, solve, with_scale_uncertainty
 
 __all__ = ["MapOptions", "MapTree", "MapPose", "TreeMap", "build_map", "fuse_diameters", "merge_duplicates"]
 
@@ -28,7 +28,7 @@ class MapOptions:
     """Tuning of :func:`build_map`; ``method`` is ``isam2`` (default) or ``lm``."""
 
     track: TrackOptions = field(default_factory=TrackOptions)
-    graph: GraphOptions = field(default_factory=lambda: GraphOptions(obs_correlation=0.15))
+    graph: GraphOptions = field(default_factory=lambda: GraphOptions(obs_correlation=0.15, range_scale_sigma=0.0015))
     method: str = "isam2"
     min_pairs: int = 2
     merge_max_m: float = 1.0
@@ -173,6 +173,8 @@ def build_map(pairs, *, odometry=None, options: MapOptions | None = None, names=
         problem, est = _solve(pairs, tracks, odometry, opts)
     if names is None:
         names = [p.image if p is not None else "" for p in pairs]
+    # the merge above compares nearby trees (a common scale error cancels); the map's σ carry it
+    est = with_scale_uncertainty(est, problem.range_scale_sigma)
     return _read_map(pairs, tracks, problem, est, opts, list(names))
 
 
