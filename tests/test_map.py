@@ -249,3 +249,31 @@ def test_drive_sigma_calibrated_and_rows_exact(name, seed):
     lo, hi = TOL["z_rms"]
     assert lo <= s.z_rms <= hi, s
     assert s.rows_map == s.rows_true, s
+
+
+def test_windowed_isam2_restarts_agree_with_the_batch_solution():
+    """iSAM2 restarted on sliding windows (here every 4 pairs of a 15-pair drive, 3 restarts)
+    then polished: the same map as batch LM on noisy data."""
+    trees, poses, pairs = _synthetic(np.random.default_rng(5))
+    tr = track(pairs)
+    problem = build_graph(pairs, tr, options=GraphOptions(robust="none"))
+    ref = read_estimate(problem, solve(problem, method="lm"))
+    for window in (2, 4, None):
+        est = read_estimate(problem, solve(problem, method="isam2", window_pairs=window, polish=10))
+        np.testing.assert_allclose(est.tree_xz, ref.tree_xz, atol=1e-4)
+        np.testing.assert_allclose(est.poses, ref.poses, atol=1e-4)
+        np.testing.assert_allclose(est.tree_cov, ref.tree_cov, rtol=1e-3, atol=1e-9)
+        # before the polish a window lacks the older pairs' information, but stays within the
+        # observations' noise (2 cm range σ) of the solution: no jump at a restart
+        raw = read_estimate(problem, solve(problem, method="isam2", window_pairs=window, polish=0),
+                            covariances=False)
+        assert np.nanmax(np.abs(raw.tree_xz - ref.tree_xz)) < 0.05
+
+
+def test_solve_rejects_an_empty_window():
+    from stereoloc.errors import ValidationError
+
+    trees, poses, pairs = _synthetic()
+    problem = build_graph(pairs, track(pairs))
+    with pytest.raises(ValidationError, match="window_pairs"):
+        solve(problem, window_pairs=0)

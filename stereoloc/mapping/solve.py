@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ValidationError
-from .graph import MapProblem, pose_from_pose2
+from .graph import PRIOR_SIGMA, MapProblem, pose_from_pose2
 
 __all__ = ["Solution", "MapEstimate", "solve", "read_estimate", "with_scale_uncertainty"]
 
@@ -69,46 +69,139 @@ def _reanchored(values, isam, problem: MapProblem, prev):
     return out
 
 
-def solve(problem: MapProblem, *, method: str = "isam2", extra_updates: int = 2, polish: int = 3) -> Solution:
-    """Optimise ``problem``; ``extra_updates`` empty iSAM2 updates at the end let the last
-    relinearisations settle; ``polish``: at most that many batch Levenberg-Marquardt iterations
-    from iSAM2's estimate (0: none)."""
+def _isam2_params():
     import gtsam
 
+    params = gtsam.ISAM2Params()
+    # relinearise a variable when it moved 0.1 (m or rad) from its linearisation point,
+    # checked every 10 updates (GTSAM's usual setting). A 1 cm threshold made the updates
+    # of a long drive grow (measured 1 -> 60 ms per pair over 1,500 pairs): the small
+    # moves of old variables kept re-eliminating the tree from the start of the drive.
+    params.setRelinearizeThreshold(0.1)
+    params.relinearizeSkip = 10
+    params.setFactorization("QR")       # Cholesky reported indeterminate systems on kilometre drives
+    return params
+
+
+def _full_isam2_pass(problem: MapProblem, extra_updates: int):
+    """iSAM2 over the whole drive, pair by pair: the estimate of every variable."""
+    import gtsam
+
+    isam = gtsam.ISAM2(_isam2_params())
+    prev = None
+    for i, (g, v) in enumerate(zip(problem.factors, problem.values)):
+        if g.size() or v.size():
+            isam.update(g, _reanchored(v, isam, problem, prev))
+        if problem.pose_keys[i]:
+            prev = i
+    for _ in range(extra_updates):
+        isam.update()
+    return isam.calculateEstimate()
+
+
+def _windowed_isam2_pass(problem: MapProblem, window_pairs: int, extra_updates: int):
+    """iSAM2 pair by pair, restarted every ``window_pairs`` pairs on the last ``window_pairs``
+    pairs only: the new instance gets those pairs' factors and variables (poses and the trees
+    they saw) at the current estimate and a prior holding the window's first pose where it is
+    (what lies farther behind is fixed), so an update's cost does not grow with the drive.
+    Returns every variable's last estimate: the initial values of the batch polish on the
+    whole graph (which lets the far part move again)."""
+    import gtsam
+
+    prior = gtsam.noiseModel.Diagonal.Sigmas(np.full(3, PRIOR_SIGMA))
+    out = gtsam.Values()
+    isam, prev, start = gtsam.ISAM2(_isam2_params()), None, 0
+    for i, (g, v) in enumerate(zip(problem.factors, problem.values)):
+        if i - start >= 2 * window_pairs and prev is not None:
+            _store(out, isam.calculateEstimate())
+            start = i - window_pairs
+            first = next((k for k in range(start, i) if problem.pose_keys[k]), None)
+            if first is not None:
+                isam = _restarted(problem, out, first, i, prior)
+        if g.size() or v.size():
+            v = _reanchored(v, isam, problem, prev)
+            known = isam.getLinearizationPoint()
+            for key in g.keyVector():          # a tree seen before the window, not in it yet
+                if not v.exists(key) and not known.exists(key):
+                    v.insert(key, _value(out, key))
+            isam.update(g, v)
+        if problem.pose_keys[i]:
+            prev = i
+    for _ in range(extra_updates):
+        isam.update()
+    _store(out, isam.calculateEstimate())
+    return out
+
+
+def _restarted(problem: MapProblem, out, first: int, end: int, prior):
+    """A new iSAM2 on the factors of pairs ``first..end-1`` (those on earlier poses left out)
+    at the estimate ``out``, with ``X(first)`` held by ``prior``."""
+    import gtsam
+
+    isam = gtsam.ISAM2(_isam2_params())
+    old = {int(k) for k in problem.pose_keys[:first] if k}
+    g0, v0 = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    for k in range(first, end):
+        fk = problem.factors[k]
+        for m in range(fk.size()):
+            f = fk.at(m)
+            if old.isdisjoint(f.keys()):
+                g0.add(f)
+                for key in f.keys():
+                    if not v0.exists(key):
+                        v0.insert(key, _value(out, key))
+    key = int(problem.pose_keys[first])
+    g0.add(gtsam.PriorFactorPose2(key, out.atPose2(key), prior))
+    isam.update(g0, v0)
+    return isam
+
+
+def _value(values, key):
+    import gtsam
+
+    return values.atPose2(key) if gtsam.Symbol(key).chr() == ord("x") else values.atPoint2(key)
+
+
+def _store(out, values):
+    for key in values.keys():
+        if out.exists(key):
+            out.update(key, _value(values, key))
+        else:
+            out.insert(key, _value(values, key))
+
+
+def solve(problem: MapProblem, *, method: str = "isam2", extra_updates: int = 2, polish: int = 3,
+          window_pairs: int | None = 100) -> Solution:
+    """Optimise ``problem``.
+
+    ``method="isam2"``: incremental, pair by pair; with ``window_pairs`` on a sliding window of
+    that many to twice that many pairs (constant cost per pair: the full iSAM2's update grew
+    0.3 -> 5 ms per pair over a 5,000-pair drive, measured), ``None`` over the whole drive
+    (``extra_updates`` empty updates at the end let the last relinearisations settle). Then at most ``polish``
+    batch Levenberg-Marquardt iterations on the whole graph (each one sparse elimination,
+    linear in the drive's length; 0: none). ``method="lm"``: batch LM from the tracker's
+    initial values (the reference)."""
+    import gtsam
+
+    graph = gtsam.NonlinearFactorGraph()
+    for g in problem.factors:
+        graph.push_back(g)
     if method == "isam2":
-        params = gtsam.ISAM2Params()
-        # relinearise a variable when it moved 0.1 (m or rad) from its linearisation point,
-        # checked every 10 updates (GTSAM's usual setting). A 1 cm threshold made the updates
-        # of a long drive grow (measured 1 -> 60 ms per pair over 1,500 pairs): the small
-        # moves of old variables kept re-eliminating the tree from the start of the drive.
-        params.setRelinearizeThreshold(0.1)
-        params.relinearizeSkip = 10
-        params.setFactorization("QR")       # Cholesky reported indeterminate systems on kilometre drives
-        isam = gtsam.ISAM2(params)
-        prev = None
-        for i, (g, v) in enumerate(zip(problem.factors, problem.values)):
-            if g.size() or v.size():
-                isam.update(g, _reanchored(v, isam, problem, prev))
-            if problem.pose_keys[i]:
-                prev = i
-        for _ in range(extra_updates):
-            isam.update()
-        values = isam.calculateEstimate()
-        graph = gtsam.NonlinearFactorGraph()
-        for g in problem.factors:
-            graph.push_back(g)
+        if window_pairs is not None and window_pairs < 1:
+            raise ValidationError(f"must be >= 1 or None, got {window_pairs!r}", field="window_pairs")
+        values = (_full_isam2_pass(problem, extra_updates) if window_pairs is None
+                  else _windowed_isam2_pass(problem, int(window_pairs), extra_updates))
         if polish:
             # the variables that moved less than the threshold are still linearised where they
-            # were first put: a few batch iterations from iSAM2's estimate (each one sparse
-            # elimination, linear in the drive's length) take the last tenths of a millimetre
+            # were first put, and a window does not see later pairs: a few batch
+            # iterations on the whole graph from the incremental estimate
             lm = gtsam.LevenbergMarquardtParams()
             lm.setMaxIterations(polish)
             values = gtsam.LevenbergMarquardtOptimizer(graph, values, lm).optimize()
         return Solution(values, gtsam.Marginals(graph, values), "isam2")
     if method == "lm":
-        graph, init = gtsam.NonlinearFactorGraph(), gtsam.Values()
-        for g, v in zip(problem.factors, problem.values):
-            graph.push_back(g)
+        init = gtsam.Values()
+        for v in problem.values:
             init.insert(v)
         params = gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(100)
