@@ -18,7 +18,8 @@ Factors, one small named kind each:
 
 Not in the graph: a range SCALE error common to every observation of the drive (measured on
 simulated drives as the map's error growing in proportion to the distance from M's origin:
-0.11 % over a 65 m drive). With the bearings unaffected it scales the whole map about M's
++0.11 % over a 65 m drive; +0.03 to +0.21 % on seven tuning drives, 0.11 % RMS once each
+drive's own random part is taken out). With the bearings unaffected it scales the whole map about M's
 origin, so the trunks alone cannot observe it and no factor could estimate it; its σ
 (``range_scale_sigma``) travels in :class:`MapProblem` and
 :func:`stereoloc.mapping.solve.with_scale_uncertainty` adds it to the marginals.

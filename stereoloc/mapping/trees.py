@@ -28,7 +28,7 @@ class MapOptions:
     """Tuning of :func:`build_map`; ``method`` is ``isam2`` (default) or ``lm``."""
 
     track: TrackOptions = field(default_factory=TrackOptions)
-    graph: GraphOptions = field(default_factory=lambda: GraphOptions(obs_correlation=0.15, range_scale_sigma=0.0015))
+    graph: GraphOptions = field(default_factory=lambda: GraphOptions(obs_correlation=0.15, range_scale_sigma=0.001))
     method: str = "isam2"
     min_pairs: int = 2
     merge_max_m: float = 1.0
