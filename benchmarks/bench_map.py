@@ -244,13 +244,14 @@ def graph(quick: bool):
     sizes = (100, 500) if quick else (100, 500, 2000)
     reps = 1 if quick else 3
     print("### Optimisation time vs map size (synthetic drives; median of repeats)\n")
-    print("| trees | pairs | factors | track | build | iSAM2 + marginals | per tree | batch LM + marginals |")
-    print("|---|---|---|---|---|---|---|---|")
-    per_tree = []
+    print("| trees | pairs | factors | track | build | iSAM2 (window) + marginals | per tree | "
+          "iSAM2 (whole drive) + marginals | per tree | batch LM + marginals |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    per_tree, per_tree_full = [], []
     for n in sizes:
         rng = np.random.default_rng(n)
         pairs = synthetic_drive(n, rng)
-        tt, tb, ti, tl = [], [], [], []
+        tt, tb, ti, tf, tl = [], [], [], [], []
         for _ in range(reps):
             t0 = time.perf_counter()
             tr = track(pairs)
@@ -262,6 +263,9 @@ def graph(quick: bool):
             tt.append(t1 - t0)
             tb.append(t2 - t1)
             ti.append(t3 - t2)
+            t5 = time.perf_counter()
+            read_estimate(prob, solve(prob, method="isam2", window_pairs=None))
+            tf.append(time.perf_counter() - t5)
             if n <= 500 or not quick:
                 t4 = time.perf_counter()
                 read_estimate(prob, solve(prob, method="lm"))
@@ -269,12 +273,16 @@ def graph(quick: bool):
         n_f = sum(g.size() for g in prob.factors)
         med = lambda v: float(np.median(v)) if v else float("nan")  # noqa: E731
         total = med(tt) + med(tb) + med(ti)
-        per_tree.append(total / prob.n_trees)
+        per_tree.append(med(ti) / prob.n_trees)
+        per_tree_full.append(med(tf) / prob.n_trees)
         print(f"| {prob.n_trees} | {len(pairs)} | {n_f} | {med(tt):.2f} s | {med(tb):.2f} s | {med(ti):.2f} s | "
-              f"{total / prob.n_trees * 1000:.2f} ms | {med(tl):.2f} s |")
-    ratio = per_tree[-1] / per_tree[0]
-    print(f"\nTime per tree, largest / smallest map: {ratio:.2f} (1.0 = linear growth; "
-          f"{'about linear' if ratio < 1.5 else 'NOT linear'})\n")
+              f"{med(ti) / prob.n_trees * 1000:.2f} ms | {med(tf):.2f} s | {med(tf) / prob.n_trees * 1000:.2f} ms | "
+              f"{med(tl):.2f} s |")
+    for name, pt in (("window", per_tree), ("whole drive", per_tree_full)):
+        ratio = pt[-1] / pt[0]
+        print(f"\nOptimisation time per tree ({name}), largest / smallest map: {ratio:.2f} (1.0 = linear growth; "
+              f"{'about linear' if ratio < 1.5 else 'NOT linear'})")
+    print()
 
 
 def main(argv=None) -> int:
