@@ -220,6 +220,7 @@ def _drive(name: str, seed: int, n: int = 20, size=(640, 360)):
 
 
 # seeds 1-3 were tuned on and 11, 12 used to diagnose (the "far" status came from 12): judged on 13, 14
+# by the first author; 14 was then a tuning seed of the range scale σ (docs/mapping.md: judge seeds 61-68)
 DRIVE_CASES = [("level", 13), ("pitched-low-light", 14)]
 
 
