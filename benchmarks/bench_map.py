@@ -6,7 +6,7 @@
 
 1. Accuracy: the example rig at 1280x720, 40 pairs 0.30-0.35 m apart with a sway of +-0.12 m
    and +-3 deg, exact boxes, no odometry; a level camera at 1.0 m and a camera at 1.2 m pitched
-   4 deg and rolled 1.5 deg in low light (mount given); seeds 41, 42 (not tuned on). The
+   4 deg and rolled 1.5 deg in low light (mount given); seeds 63, 64 (not tuned on; 41 became a tuning seed). The
    Done-when figures of :func:`stereoloc.sim.sequence.score_drive`.
 2. Speed: a 200-pair level drive at 1280x720 written as JPEG with VOC boxes,
    rendered once and cached in ``benchmarks/.cache/`` (or a JPEG copy of the accuracy drive
@@ -109,7 +109,7 @@ def accuracy(quick: bool):
 
     n = 20 if quick else 40
     rows = []
-    for name, seed in (("level", 41), ("pitched-low-light", 42)):
+    for name, seed in (("level", 63), ("pitched-low-light", 64)):
         drive = render_drive_dir(CACHE / f"acc_{name}_{seed}_{n}", name, seed, n)
         t0 = time.perf_counter()
         m, seen = map_in_process(drive)
