@@ -6,8 +6,8 @@
 
 1. Accuracy: the example rig at 1280x720, 40 pairs 0.30-0.35 m apart with a sway of +-0.12 m
    and +-3 deg, exact boxes, no odometry; a level camera at 1.0 m and a camera at 1.2 m pitched
-   4 deg and rolled 1.5 deg in low light (mount given); seeds 63, 64 (not tuned on; 41 became a tuning seed). The
-   Done-when figures of :func:`stereoloc.sim.sequence.score_drive`.
+   4 deg and rolled 1.5 deg in low light (mount given); seeds 63, 64 (not tuned on; 41 became
+   a tuning seed). The Done-when figures of :func:`stereoloc.sim.sequence.score_drive`.
 2. Speed: a 200-pair level drive at 1280x720 written as JPEG with VOC boxes,
    rendered once and cached in ``benchmarks/.cache/`` (or a JPEG copy of the accuracy drive
    of the same length, ``--speed-pairs N``); ``stereoloc map`` run as a subprocess,
