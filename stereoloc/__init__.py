@@ -17,7 +17,7 @@ from .rig import CalibrationQuality, CameraModel, ImageSize, Mount, RejectedView
 from .detection import Detection
 from .board import Board
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 #: Lazily re-exported stage entry points: name -> module (data-flow order).
 _LAZY = {
