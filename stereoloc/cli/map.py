@@ -18,14 +18,21 @@ A tree seen in 2 or more pairs is 'ok', once 'tentative'. Rows: left / right for
 two rows, left_2 / right_2 ... further out. --odometry FILE (CSV image,x_m,z_m,heading_deg in
 any fixed frame, heading > 0 to the right; only relative motion is used) is fused when given.
 
+The pairs are located in chunks on every core (--workers) or a Dask cluster (--scheduler),
+put back in time order, and tracked and fused here; a bag or a video is decoded and located in
+this process. --sequences DIR maps each drive DIR/<drive>/ (pairs/, and boxes/ unless
+--detector) as one task into OUTDIR/<drive>/; a failed drive is reported, the others mapped.
+
 Writes in OUTDIR: trees.csv, trajectory.csv, observations.csv, rows.json, trees.geojson, map.png.
-Exit status: 0 every pair processed, 1 some pairs failed (each reported), 2 a file-level fault.
+Exit status: 0 every pair processed, 1 some pairs (or drives) failed (each reported), 2 a
+file-level fault.
 See docs/mapping.md."""
 
 EPILOG = """\
 Examples:
   stereoloc sim sequence --size 640x360 --frames 20 --step-m 0.30:0.35 -o drive
   stereoloc map --rig drive/rig.yaml --pairs drive/pairs --boxes drive/boxes -o drive-map
+  stereoloc map --rig rig.yaml --sequences drives/ --scheduler tcp://10.0.0.5:8786 -o maps/
   stereoloc map --rig rig.yaml --bag run.bag --left-topic /cam/left --right-topic /cam/right \\
       --detector stereo --origin 46.52,6.57,12.5 -o map-out"""
 
@@ -66,62 +73,18 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     m.add_argument("--solver", choices=("isam2", "lm"), default="isam2",
                    help="incremental iSAM2 (default) or batch Levenberg-Marquardt")
     m.add_argument("--box-sigma-px", type=float, default=None, help="σ of the box edges (default: 0.5)")
+    b = p.add_argument_group("batch (the per-pair locate stage; the map itself runs here, in order)")
+    b.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="local worker processes (default: the machine's cores; 1: one core)")
+    b.add_argument("--scheduler", metavar="ADDRESS",
+                   help="a running dask.distributed scheduler, e.g. tcp://10.0.0.5:8786 "
+                        "(the files must be visible to its workers)")
+    b.add_argument("--sequences", metavar="DIR",
+                   help="map every drive DIR/<drive>/ (pairs/ and boxes/ in each), one task per drive, "
+                        "into OUTDIR/<drive>/")
     p.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="output folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
-
-
-def _bag_sources(args):
-    from ..errors import ValidationError
-
-    if not (args.left_topic and args.right_topic):
-        raise ValidationError("--bag needs --left-topic and --right-topic", field="--left-topic")
-    try:
-        from ..io.bags import iter_bag_pairs
-    except ImportError:
-        from ..errors import StereolocError
-
-        raise StereolocError("reading bags needs stereoloc.io.bags, which this installation lacks",
-                             source=args.bag, field="--bag") from None
-    for bp in iter_bag_pairs(args.bag, args.left_topic, args.right_topic, max_skew_ms=args.max_skew_ms):
-        yield f"{bp.name}_left.png", (lambda bp=bp: (bp.left, bp.right, None))
-
-
-def _sources(args):
-    """``(name, load)`` per pair in time order; ``load()`` -> ``(left, right, left_path or None)``."""
-    from .locate import _batch_items, _video_frames
-
-    if args.bag:
-        return _bag_sources(args)
-    ns = argparse.Namespace(left=None, right=None, pairs=args.pairs, sbs=args.sbs)
-    items = _batch_items(ns)
-    if items is None:                       # a side-by-side video, decoded frame by frame
-        return ((name, (lambda l=left, r=right: (l, r, None))) for name, left, right in _video_frames(args.sbs))
-    return ((name, (lambda lp=lp, rp=rp: _load_item(lp, rp))) for name, lp, rp in items)
-
-
-def _load_item(lp, rp):
-    from ..io.images import read_image
-    from ..io.pairs import split_sbs
-
-    if rp is None:
-        left, right = split_sbs(read_image(lp))
-        return left, right, None
-    return read_image(lp), read_image(rp), Path(lp)
-
-
-def _boxes_for(args, boxes_path, name, left, left_path, rig):
-    from ..errors import StereolocError
-    from .locate import _box_file_for, _read_box_file
-
-    stem = Path(name).stem
-    bfile = _box_file_for(boxes_path, stem)
-    if bfile is None and stem.endswith("_left"):
-        bfile = _box_file_for(boxes_path, stem[:-5])
-    if bfile is None:
-        raise StereolocError(f"no box file named {stem}.xml/.txt/.json/.csv", source=boxes_path)
-    return _read_box_file(bfile, left, left_path,
-                          check_size=(left.shape[1], left.shape[0]) == rig.image_size.as_tuple())
 
 
 def _odometry(path, names):
@@ -159,18 +122,143 @@ def _rows_doc(tmap, names) -> dict:
             "inventory": tmap.inventory}
 
 
-def run(args) -> int:
+def _bag_items(args):
+    """``(name, left, right)`` of each pair of ``--bag``, decoded in time order (BGR8, the pixels
+    the extracted folder would hold)."""
+    from ..errors import ValidationError
+    from ..io.bags import iter_bag_pairs
+
+    if not (args.left_topic and args.right_topic):
+        raise ValidationError("--bag needs --left-topic and --right-topic", field="--left-topic")
+    for bp in iter_bag_pairs(args.bag, args.left_topic, args.right_topic, max_skew_ms=args.max_skew_ms,
+                             bgr8=True):
+        yield f"{bp.name}_left.png", bp.left, bp.right
+
+
+def _map_job(args, rig, mount, opts, boxes_path, n_chunks):
+    """locate's job for this command line (the same workers, threads, decoding), as a
+    :class:`MapLocateJob`; and the number of workers."""
+    import dataclasses
+
+    from ..localisation import DEFAULT_METHOD
+    from .locate import _job
+    from .map_job import MapLocateJob
+
+    ns = argparse.Namespace(**vars(args), annotate=None, ply=None)
+    job, workers = _job(ns, rig, mount, opts, DEFAULT_METHOD, boxes_path, n_chunks)
+    fields = {f.name: getattr(job, f.name) for f in dataclasses.fields(job)}
+    return MapLocateJob(**{**fields, "batch": True}), workers
+
+
+def _progress(args, total, unit="pair"):
+    if args.no_progress:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit=unit, desc="map", file=sys.stderr, disable=None, leave=False)
+
+
+def _locate_drive(args, rig, mount, opts, boxes_path):
+    """Every pair of the drive located: ``(names, fixes per pair, {name: failure message})``.
+
+    Folders run on the batch engine (chunks on ``--workers`` processes or the ``--scheduler``
+    cluster), put back in time order; a bag or a video is decoded here in order and located
+    chunk by chunk in this process."""
+    import dataclasses
+
+    from ..batch import DEFAULT_CHUNK_SIZE, Chunk, make_chunks, run_chunks
+    from .locate import _batch_items
+    from .map_job import fixes_by_pair
+
+    items = None
+    if not args.bag:
+        items = _batch_items(argparse.Namespace(left=None, right=None, pairs=args.pairs, sbs=args.sbs))
+    n_chunks = -(-len(items) // DEFAULT_CHUNK_SIZE) if items else 1
+    job, workers = _map_job(args, rig, mount, opts, boxes_path, n_chunks)
+    if job.detector is not None:
+        job._state()               # a bad model file is a file-level fault, said before any work
+    names, per_pair, failed = [], [], {}
+    if items is not None:
+        chunks = make_chunks(items, [it[0] for it in items], DEFAULT_CHUNK_SIZE, salt=job.fingerprint())
+        bar = _progress(args, len(items))
+        done = {}
+        try:
+            for chunk, res in run_chunks(job, chunks, workers=workers, scheduler=args.scheduler,
+                                         on_done=(lambda c: bar.update(len(c))) if bar else None):
+                done[chunk.index] = (chunk, res)
+        finally:
+            if bar is not None:
+                bar.close()
+        outcomes = [done[i] for i in sorted(done)]
+    else:
+        outcomes = _locate_stream(args, _bag_items(args) if args.bag else _video(args.sbs),
+                                  dataclasses.replace(job, prefetch=False), DEFAULT_CHUNK_SIZE, Chunk)
+    for chunk, res in outcomes:
+        cn = [it[0] for it in chunk.items]
+        fx, fl = fixes_by_pair(cn, res)
+        names += cn
+        per_pair += fx
+        failed.update(fl)
+    return names, per_pair, failed
+
+
+def _video(path):
+    from .locate import _video_frames
+
+    return _video_frames(path)
+
+
+def _locate_stream(args, frames, job, size, chunk_cls):
+    """``(chunk, outcome)`` of decoded frames ``(name, left, right)``, ``size`` at a time, here."""
+    bar = _progress(args, None)
+    out, buf = [], []
+
+    def flush():
+        c = chunk_cls(len(out), "", tuple(buf))
+        out.append((c, job(c)))
+        if bar is not None:
+            bar.update(len(c))
+        buf.clear()
+
+    try:
+        for fr in frames:
+            buf.append(fr)
+            if len(buf) == size:
+                flush()
+        if buf:
+            flush()
+    finally:
+        if bar is not None:
+            bar.close()
+    return out
+
+
+def _check_args(args):
     from ..errors import StereolocError, ValidationError
-    from ..io.rigfiles import load_rig
-    from ..localisation import LocateOptions, locate_pair
-    from ..rectification import rectify
-    from ..tracking import observations_from_fixes
-    from .locate import _mount, parse_classes
 
     if sum(bool(getattr(args, m)) for m in ("pairs", "sbs", "bag")) != 1:
-        raise ValidationError("give exactly one of --pairs, --sbs or --bag", field="--pairs")
+        raise ValidationError("give exactly one of --pairs, --sbs, --bag or --sequences", field="--pairs")
     if args.boxes and args.detector:
         raise ValidationError("give --boxes or --detector, not both", field="--detector")
+    if args.workers is not None and args.workers < 1:
+        raise ValidationError(f"must be >= 1, got {args.workers}", field="--workers")
+    if args.boxes is not None and not Path(args.boxes).is_dir():
+        raise StereolocError("must be a folder with one box file per left image", source=args.boxes,
+                             field="--boxes")
+    if args.odometry and not Path(args.odometry).is_file():
+        raise StereolocError("no such file", source=args.odometry, field="--odometry")
+
+
+def map_drive(args):
+    """Map one drive as the command line says: ``(exit code, summary line, failed pairs)``; the
+    failed pairs are ``(name, message)`` in time order."""
+    from ..errors import StereolocError
+    from ..io.rigfiles import load_rig
+    from ..localisation import LocateOptions
+    from ..tracking import observations_from_fixes
+    from .locate import _mount
+
+    _check_args(args)
     origin = None
     if args.origin:
         from ..io.mapfiles import parse_origin
@@ -180,51 +268,92 @@ def run(args) -> int:
     mount = _mount(args, rig)
     opts = LocateOptions(**({"box_sigma_px": args.box_sigma_px} if args.box_sigma_px is not None else {}))
     boxes_path = Path(args.boxes) if args.boxes else None
-    if boxes_path is not None and not boxes_path.is_dir():
-        raise StereolocError("must be a folder with one box file per left image", source=boxes_path,
-                             field="--boxes")
-    if args.odometry and not Path(args.odometry).is_file():
-        raise StereolocError("no such file", source=args.odometry, field="--odometry")
-    detector = None
-    if boxes_path is None:
-        from ..detectors import load_detector
-
-        detector = load_detector(args.detector or "stereo", rig=rig, conf=args.conf, iou=args.iou,
-                                 classes=parse_classes(args.classes), layout=args.layout)
-    progress = None
-    if not args.no_progress:
-        from tqdm import tqdm
-
-        progress = tqdm(unit="pair", desc="map", file=sys.stderr, disable=None, leave=False)
-    rect = rectify(rig)
-    names, fixes_per_pair, pairs, failures = [], [], [], []
-    for i, (name, load) in enumerate(_sources(args)):
-        names.append(name)
-        fixes = []
-        try:
-            left, right, left_path = load()
-            dets = (_boxes_for(args, boxes_path, name, left, left_path, rig) if boxes_path is not None
-                    else list(detector.detect_pair(left, right)))
-            fixes = locate_pair(rig, left, right, dets, ground=args.ground, rect=rect, image_name=name,
-                                mount=mount, options=opts)
-            pairs.append(observations_from_fixes(i, name, fixes, focal_px=rect.fx_px,
-                                                 box_sigma_px=opts.box_sigma_px))
-        except StereolocError as e:
-            failures.append((name, str(e)))
-            pairs.append(None)
-            print(f"stereoloc: pair failed: {name}: {e}", file=sys.stderr)
-        fixes_per_pair.append(fixes)
-        if progress is not None:
-            progress.update(1)
-    if progress is not None:
-        progress.close()
+    names, fixes_per_pair, failed = _locate_drive(args, rig, mount, opts, boxes_path)
     if not names:
         raise StereolocError("the drive has no pairs", source=args.pairs or args.sbs or args.bag)
+    from ..rectification import rectify
+
+    focal_px = rectify(rig).fx_px
+    pairs = [None if n in failed else observations_from_fixes(i, n, fx, focal_px=focal_px,
+                                                             box_sigma_px=opts.box_sigma_px)
+             for i, (n, fx) in enumerate(zip(names, fixes_per_pair))]
+    failures = [(n, failed[n]) for n in names if n in failed]
     odometry = _odometry(args.odometry, names) if args.odometry else None
-    return _build_and_write(args, rig, names, fixes_per_pair, pairs, odometry, origin, failures)
+    summary = _build_and_write(args, rig, names, fixes_per_pair, pairs, odometry, origin)
+    if failures:
+        summary += f"; {len(failures)} of {len(names)} pairs failed"
+    return (1 if failures else 0), summary, failures
 
 
-def _build_and_write(args, rig, names, fixes_per_pair, pairs, odometry, origin, failures) -> int:
+def _run_sequences(args) -> int:
+    """Every drive of ``--sequences DIR`` as one task (pool process or Dask worker)."""
+    from ..batch import default_workers, make_chunks, run_chunks
+    from ..errors import StereolocError, ValidationError
+    from ..io.pairs import _natural as natural_key
+    from ..io.rigfiles import load_rig
+    from .map_job import DriveJob
+
+    for opt in ("pairs", "sbs", "bag", "odometry"):
+        if getattr(args, opt):
+            raise ValidationError(f"--sequences maps the drives of a folder: not with --{opt}",
+                                  field="--sequences")
+    if args.boxes and args.detector:
+        raise ValidationError("give --boxes or --detector, not both", field="--detector")
+    root = Path(args.sequences)
+    if not root.is_dir():
+        raise StereolocError("must be a folder of drive folders", source=root, field="--sequences")
+    drives = sorted((d.name for d in root.iterdir() if d.is_dir()), key=natural_key)
+    if not drives:
+        raise StereolocError("holds no drive folders", source=root, field="--sequences")
+    load_rig(args.rig)                      # a bad rig is the whole run's fault: said once, here
+    if args.origin:
+        from ..io.mapfiles import parse_origin
+
+        parse_origin(args.origin)
+    workers = default_workers() if args.workers is None else args.workers
+    if workers < 1:
+        raise ValidationError(f"must be >= 1, got {workers}", field="--workers")
+    keep = {k: v for k, v in vars(args).items() if v is None or isinstance(v, (str, int, float, bool, list))}
+    keep["classes"] = tuple(keep["classes"]) if keep.get("classes") else None
+    job = DriveJob(tuple(sorted(keep.items())))
+    out = Path(args.output)
+    items = [(d, str(root / d), str(out / d)) for d in drives]
+    bar = _progress(args, len(items), unit="drive")
+    done = {}
+    try:
+        for chunk, res in run_chunks(job, make_chunks(items, drives, 1), workers=min(workers, len(items)),
+                                     scheduler=args.scheduler,
+                                     on_done=(lambda c: bar.update(len(c))) if bar else None):
+            done[chunk.index] = res
+    finally:
+        if bar is not None:
+            bar.close()
+    outcomes = [o for i in sorted(done) for o in done[i]]
+    for o in outcomes:
+        for name, msg in o.failures:
+            print(f"stereoloc: {o.drive}: pair failed: {name}: {msg}", file=sys.stderr)
+        if o.error:
+            print(f"stereoloc: drive failed: {o.drive}: {o.error}", file=sys.stderr)
+        else:
+            print(f"{o.drive}: {o.summary}")
+    bad = [o.drive for o in outcomes if o.code != 0]
+    n_failed = sum(1 for o in outcomes if o.error)
+    print(f"mapped {len(outcomes) - n_failed} of {len(outcomes)} drives into {out}/"
+          + (f"; not clean: {', '.join(bad)}" if bad else ""))
+    return 1 if bad else 0
+
+
+def run(args) -> int:
+    if args.sequences:
+        return _run_sequences(args)
+    code, summary, failures = map_drive(args)
+    for name, msg in failures:
+        print(f"stereoloc: pair failed: {name}: {msg}", file=sys.stderr)
+    print(summary)
+    return code
+
+
+def _build_and_write(args, rig, names, fixes_per_pair, pairs, odometry, origin) -> str:
     from ..io import mapfiles as mf
     import dataclasses
 
@@ -254,10 +383,6 @@ def _build_and_write(args, rig, names, fixes_per_pair, pairs, odometry, origin, 
     per_row = ", ".join(f"{k} {v['count']}" for k, v in inv["rows"].items())
     dm = inv["all"]["diameter_mean_m"]
     diam = f"; diameter mean {dm * 100:.1f} cm" if dm is not None else ""
-    print(f"wrote {out}: trees.csv ({len(tmap.trees)} trees: {n_ok} ok, {len(tmap.trees) - n_ok} tentative"
-          f"{'; ' + per_row if per_row else ''}{diam}), trajectory.csv ({len(names)} pairs), observations.csv "
-          f"({len(all_fixes)} fixes), rows.json, trees.geojson, map.png")
-    if failures:
-        print(f"stereoloc: {len(failures)} of {len(names)} pairs failed", file=sys.stderr)
-        return 1
-    return 0
+    return (f"wrote {out}: trees.csv ({len(tmap.trees)} trees: {n_ok} ok, {len(tmap.trees) - n_ok} tentative"
+            f"{'; ' + per_row if per_row else ''}{diam}), trajectory.csv ({len(names)} pairs), observations.csv "
+            f"({len(all_fixes)} fixes), rows.json, trees.geojson, map.png")
