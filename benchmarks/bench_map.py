@@ -10,9 +10,11 @@
    Done-when figures of :func:`stereoloc.sim.sequence.score_drive`.
 2. Speed: a 200-pair level drive at 1280x720 written as JPEG with VOC boxes,
    rendered once and cached in ``benchmarks/.cache/`` (or a JPEG copy of the accuracy drive
-   of the same length, ``--speed-pairs N``); ``stereoloc map`` run as a subprocess,
-   the start-up (a 1-pair drive, same command) measured separately and taken out. Baseline in
-   the same run: ``stereoloc locate`` on the same pairs (the per-pair work without the map).
+   of the same length, ``--speed-pairs N``); ``stereoloc map`` run as a subprocess with the
+   default workers (the machine's cores) and with ``--workers 1``; the start-up (the same
+   command on the drive's first 16 pairs, so the worker pool starts in it too) measured
+   separately and taken out; wall and CPU time. Baseline in the same run: ``stereoloc locate``
+   on the same pairs (the per-pair work without the map).
 3. Graph: synthetic drives with 100, 500 and 2,000 trees (two rows, 1.6 m planting, a pair
    every 0.32 m, trees seen from 1.5 to 9 m): track + build + iSAM2 + all marginals, median of
    repeats; time per tree shows whether the growth is linear. Batch LM on the same graphs for
@@ -135,13 +137,19 @@ def accuracy(quick: bool):
 
 
 def _cli(args, env):
+    """Run ``stereoloc ARGS`` as a process: ``(wall s, CPU s)``; the CPU time is the process's and
+    its waited-for children's (the worker pool), user + system."""
+    import resource
+
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     r = subprocess.run([sys.executable, "-m", "stereoloc"] + [str(a) for a in args], capture_output=True, text=True,
                        env=env, cwd=HERE.parent)
     took = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if r.returncode not in (0, 1):
         raise RuntimeError(r.stderr[-1500:])
-    return took
+    return took, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
 
 def jpeg_copy(src: Path, dst: Path, quality: int = 92) -> Path:
@@ -163,46 +171,69 @@ def jpeg_copy(src: Path, dst: Path, quality: int = 92) -> Path:
     return dst
 
 
+def _head_drive(drive: Path, dst: Path, k: int) -> Path:
+    """The first ``k`` pairs of ``drive`` (hard links): the start-up run."""
+    for sub in ("pairs", "boxes"):
+        (dst / sub).mkdir(parents=True, exist_ok=True)
+    for i in range(k):
+        for f in list((drive / "pairs").glob(f"{i:06d}_*")) + list((drive / "boxes").glob(f"{i:06d}_*")):
+            t = dst / f.parent.name / f.name
+            if not t.exists():
+                os.link(f, t)
+    return dst
+
+
 def speed(quick: bool, n: int | None = None):
+    """Whole-process speed of ``map`` (default workers and ``--workers 1``) against ``locate``.
+
+    The start-up run is the drive's first 16 pairs (two chunks, so the worker pool starts in it
+    too); pairs/s = (n - 16) / (t_n - t_16), the rate once running. CPU time (user + system of
+    the process and its workers) shows the work apart from the machine's load."""
     n = n or (60 if quick else 200)
     acc = CACHE / f"acc_level_41_{n}"
     if (acc / "done").exists():          # the accuracy drive of the same length, as JPEG
         drive = jpeg_copy(acc, CACHE / f"speed_level_41_{n}_jpg")
     else:
         drive = render_drive_dir(CACHE / f"speed_level_51_{n}_jpg", "level", 51, n, ext=".jpg", jpeg_quality=92)
-    one = CACHE / "speed_one"
-    (one / "pairs").mkdir(parents=True, exist_ok=True)
-    (one / "boxes").mkdir(parents=True, exist_ok=True)
-    for suf in ("_left.jpg", "_right.jpg"):
-        dst = one / "pairs" / f"000000{suf}"
-        if not dst.exists():
-            os.link(drive / "pairs" / f"000000{suf}", dst)
-    if not (one / "boxes" / "000000_left.xml").exists():
-        os.link(drive / "boxes" / "000000_left.xml", one / "boxes" / "000000_left.xml")
+    k_head = 16
+    head = _head_drive(drive, CACHE / f"speed_head_{drive.name}_{k_head}", k_head)
     env = dict(os.environ, PYTHONPATH=str(HERE.parent), OMP_NUM_THREADS=os.environ.get("OMP_NUM_THREADS", "2"))
     out = CACHE / "speed_out"
     reps = 1 if quick else 3
-    t_map, t_loc, t_one_map, t_one_loc = [], [], [], []
+    rig = drive / "rig.yaml"
+    runs = {  # label: command without the source
+        "stereoloc locate (baseline, default workers)": (["locate", "--rig", rig], "loc.csv"),
+        "stereoloc map (default workers)": (["map", "--rig", rig], "map"),
+        "stereoloc map --workers 1": (["map", "--rig", rig, "--workers", "1"], "map1"),
+    }
+    times = {k: {"full": [], "head": [], "cpu_full": [], "cpu_head": []} for k in runs}
+    loads = []
     for _ in range(reps):
-        t_one_map.append(_cli(["map", "--rig", drive / "rig.yaml", "--pairs", one / "pairs", "--boxes", one / "boxes",
-                               "-o", out / "one", "--no-progress"], env))
-        t_map.append(_cli(["map", "--rig", drive / "rig.yaml", "--pairs", drive / "pairs", "--boxes",
-                           drive / "boxes", "-o", out / "map", "--no-progress"], env))
-        t_one_loc.append(_cli(["locate", "--rig", drive / "rig.yaml", "--pairs", one / "pairs", "--boxes",
-                               one / "boxes", "-o", out / "one.csv", "--no-progress"], env))
-        t_loc.append(_cli(["locate", "--rig", drive / "rig.yaml", "--pairs", drive / "pairs", "--boxes",
-                           drive / "boxes", "-o", out / "loc.csv", "--no-progress"], env))
+        for label, (cmd, o) in runs.items():
+            for which, d in (("head", head), ("full", drive)):
+                wall, cpu = _cli(cmd + ["--pairs", d / "pairs", "--boxes", d / "boxes", "-o", out / f"{which}_{o}",
+                                        "--no-progress"], env)
+                times[label][which].append(wall)
+                times[label]["cpu_" + which].append(cpu)
+            loads.append(os.getloadavg()[0])
     med = lambda v: float(np.median(v))  # noqa: E731
-    pps_map = (n - 1) / (med(t_map) - med(t_one_map))
-    pps_loc = (n - 1) / (med(t_loc) - med(t_one_loc))
     print(f"### Speed (whole process, {n} pairs 1280x720 JPEG, boxes given; medians of {reps})\n")
-    print("| command | whole run | start-up (1-pair run) | pairs/s without start-up |")
-    print("|---|---|---|---|")
-    print(f"| stereoloc locate (baseline) | {med(t_loc):.1f} s | {med(t_one_loc):.2f} s | {pps_loc:.1f} |")
-    print(f"| stereoloc map | {med(t_map):.1f} s | {med(t_one_map):.2f} s | {pps_map:.1f} |")
-    print(f"\nmap / locate throughput: {pps_map / pps_loc:.2f}; target ≥ {TARGET_PPS:g} pairs/s: "
-          f"{'met' if pps_map >= TARGET_PPS else 'NOT met'} (this 2-core machine is shared: load "
-          f"{os.getloadavg()[0]:.1f})\n")
+    print(f"Start-up = a run on the first {k_head} pairs (2 chunks: the worker pool starts in it); "
+          f"pairs/s = ({n} - {k_head}) / (whole run - start-up run). CPU = user + system of the process "
+          "and its workers.\n")
+    print("| command | whole run | start-up run | pairs/s without start-up | CPU per pair (without start-up) |")
+    print("|---|---|---|---|---|")
+    pps = {}
+    for label, t in times.items():
+        pps[label] = (n - k_head) / (med(t["full"]) - med(t["head"]))
+        cpu_pp = (med(t["cpu_full"]) - med(t["cpu_head"])) / (n - k_head)
+        print(f"| {label} | {med(t['full']):.1f} s | {med(t['head']):.2f} s | {pps[label]:.1f} | "
+              f"{cpu_pp * 1000:.0f} ms |")
+    m, m1, loc = (pps["stereoloc map (default workers)"], pps["stereoloc map --workers 1"],
+                  pps["stereoloc locate (baseline, default workers)"])
+    print(f"\nmap default / --workers 1: {m / m1:.2f}x; map / locate throughput: {m / loc:.2f}; target ≥ "
+          f"{TARGET_PPS:g} pairs/s: {'met' if m >= TARGET_PPS else 'NOT met'} (this 2-core machine is shared: "
+          f"load average {min(loads):.1f}-{max(loads):.1f} during the runs)\n")
 
 
 def synthetic_drive(n_trees: int, rng):

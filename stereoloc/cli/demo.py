@@ -6,7 +6,10 @@
 4. locate the trunks with the CALIBRATED rig, from the exact boxes and with the stereo trunk
    finder (``stereoloc locate``);
 5. write the error tables against the simulator's truth (``stereoloc report``) and print one;
-6. fit the rows and the navigation line (``stereoloc navline``), compared with the true pose.
+6. fit the rows and the navigation line (``stereoloc navline``), compared with the true pose;
+7. map a short simulated drive (``stereoloc map``: tracking, trunk odometry, the fused tree map)
+   with the calibrated rig and print the map's error table against the true trees
+   (``stereoloc report --map``).
 
 Every step is the same command a user would run on their own data; the demo prints them.
 """
@@ -31,6 +34,9 @@ SCENES = (
     ("scene4", 14, dict(yaw_deg=7.0, offset_m=0.30, pitch_deg=2.0, roll_deg=-1.0), "low"),
 )
 
+#: The short drive the demo maps: scene seed, pairs, drive kind (stereoloc.sim.sequence.DRIVES).
+DRIVE_SEED, DRIVE_PAIRS, DRIVE_KIND = 21, 14, "level"
+
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("demo", help=HELP, description=__doc__.split("\n\n", 1)[1],
@@ -43,6 +49,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help=f"orchard pairs to render, 1..{len(SCENES)} (default 3)")
     p.add_argument("--size", default=None, metavar="WxH",
                    help="render and calibrate at this size instead of the rig's 1280x720 (faster)")
+    p.add_argument("--map-pairs", type=int, default=DRIVE_PAIRS, metavar="N",
+                   help=f"pairs of the short drive to map (default {DRIVE_PAIRS}; 0: no map step)")
     p.add_argument("--workers", type=int, default=2, metavar="N", help="rendering processes (default 2)")
     return p
 
@@ -59,6 +67,80 @@ def _render_scene(rig, seed, pose_kw, light):
 
     scene = orchard_scene(OrchardParams(), seed=seed)
     return render_pair(rig, scene, CameraPose(height_m=1.0, **pose_kw), light=light, seed=seed)
+
+
+def _drive_poses(n):
+    from ..sim import CameraPose
+    from ..sim.sequence import DRIVES, drive_poses
+
+    d = DRIVES[DRIVE_KIND]
+    return drive_poses(CameraPose(height_m=d["height_m"], pitch_deg=d["pitch_deg"], roll_deg=d["roll_deg"]),
+                       n_pairs=n, seed=DRIVE_SEED)
+
+
+def _render_drive_pair(rig, fp):
+    """One pair of the demo's drive (a worker renders a share of the poses)."""
+    from ..sim import OrchardParams, orchard_scene
+    from ..sim.sequence import DRIVES, render_drive
+
+    scene = orchard_scene(OrchardParams(), seed=DRIVE_SEED)
+    return render_drive(rig, scene, [fp], seed=DRIVE_SEED, light=DRIVES[DRIVE_KIND]["light"])[0]
+
+
+def _write_drive(out, rig, poses, rendered) -> int:
+    """``out/pairs``, ``out/boxes`` (the layout ``stereoloc map`` reads), the true map and
+    trajectory, and ``trees_seen_truth.csv``: the true trees boxed in 2 or more pairs (what a
+    map of this drive can hold as ``ok``). Returns the number of those trees."""
+    from ..io.boxes import write_voc
+    from ..io.images import write_image
+    from ..io.mapfiles import write_trajectory_truth, write_trees_truth
+    from ..sim import OrchardParams, orchard_scene
+    from ..sim.sequence import true_map, true_trajectory
+
+    names, boxed = [], {}
+    for fp, pair in zip(poses, rendered):
+        stem = f"{fp.frame:06d}"
+        write_image(out / "pairs" / f"{stem}_left.png", pair.left)
+        write_image(out / "pairs" / f"{stem}_right.png", pair.right)
+        write_voc(out / "boxes" / f"{stem}_left.xml", pair.labelled_boxes(),
+                  image_path=out / "pairs" / f"{stem}_left.png", image_size=rig.image_size)
+        names.append(f"{stem}_left.png")
+        for t in pair.labelled_truth():
+            boxed[t.id] = boxed.get(t.id, 0) + 1
+    trees = true_map(orchard_scene(OrchardParams(), seed=DRIVE_SEED), poses[0].pose)
+    write_trees_truth(out / "trees_truth.csv", trees)
+    seen = [t for t in trees if boxed.get(t.tree_id, 0) >= 2]
+    write_trees_truth(out / "trees_seen_truth.csv", seen)
+    write_trajectory_truth(out / "trajectory_truth.csv", true_trajectory(poses), names)
+    return len(seen)
+
+
+def _map_step(out, drive, n_seen):
+    """Map the drive with the calibrated rig, print its error table against the true trees and
+    the end of the trajectory against the true one."""
+    import json
+    import math
+
+    from ..io.mapfiles import read_trajectory, read_trajectory_truth
+    from ..sim.sequence import DRIVES
+
+    d = DRIVES[DRIVE_KIND]
+    _cmd(["map", "--rig", out / "calibrated-rig.yaml", "--pairs", drive / "pairs", "--boxes", drive / "boxes",
+          "--mount-height-m", d["height_m"], "--mount-pitch-deg", d["pitch_deg"], "--mount-roll-deg", d["roll_deg"],
+          "-o", out / "map", "--no-progress"])
+    for suffix in ("md", "json"):
+        _cmd(["report", "--map", out / "map" / "trees.csv", "--truth", drive / "trees_seen_truth.csv",
+              "-o", out / "map" / f"map_report.{suffix}"])
+    print(f"\n  the map against the {n_seen} true trees boxed in 2 or more pairs:\n")
+    print((out / "map" / "map_report.md").read_text())
+    s = json.loads((out / "map" / "map_report.json").read_text())["summary"]
+    truth = [p for _, p in read_trajectory_truth(drive / "trajectory_truth.csv")]
+    est, true = read_trajectory(out / "map" / "trajectory.csv")[-1], truth[-1]
+    dist = sum(math.hypot(b.x_m - a.x_m, b.z_m - a.z_m) for a, b in zip(truth[:-1], truth[1:]))
+    end = math.hypot(est.x_m - true.x_m, est.z_m - true.z_m)
+    print(f"  map: {s['matched']} of {s['surveyed']} trees matched, RMS {s['rms_error_m'] * 100:.1f} cm; "
+          f"end of the {dist:.1f} m drive {end * 100:.1f} cm from the truth "
+          f"({100 * end / dist:.2f} %), heading {est.heading_deg - true.heading_deg:+.2f} deg", flush=True)
 
 
 def _step(i, n, text):
@@ -120,12 +202,14 @@ def run(args) -> int:
 
     if not 1 <= args.pairs <= len(SCENES):
         raise ValidationError(f"must be 1..{len(SCENES)}, got {args.pairs}", field="--pairs")
+    if not 0 <= args.map_pairs <= 200:
+        raise ValidationError(f"must be 0..200, got {args.map_pairs}", field="--map-pairs")
     if args.views < 6:
         raise ValidationError(f"at least 6 views make a meaningful calibration, got {args.views}", field="--views")
     t0 = time.perf_counter()
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
-    n_steps = 6
+    n_steps = 7 if args.map_pairs else 6
     true_rig = example_rig()
     if args.size:
         true_rig = true_rig.scaled(parse_image_size(args.size, field="--size"))
@@ -146,6 +230,9 @@ def run(args) -> int:
         # the orchard pairs render while calibration runs
         scene_futs = [(name, pose_kw, ex.submit(_render_scene, true_rig, seed, pose_kw, light))
                       for name, seed, pose_kw, light in SCENES[:args.pairs]]
+        # and the drive's pairs after them
+        drive_poses = _drive_poses(args.map_pairs) if args.map_pairs else []
+        drive_futs = [ex.submit(_render_drive_pair, true_rig, fp) for fp in drive_poses]
         write_calib(views, true_rig, board, views_dir)
         save_rig(true_rig, out / "true-rig.yaml", note="the simulator's true rig")
         print(f"  wrote {len(views)} pairs to {views_dir}/ (true corners in corners.csv)", flush=True)
@@ -179,6 +266,11 @@ def run(args) -> int:
             print(f"  {name}: yaw {pose_kw['yaw_deg']:+.1f} deg, offset {pose_kw['offset_m']:+.2f} m, "
                   f"pitch {pose_kw['pitch_deg']:.1f} deg, roll {pose_kw['roll_deg']:+.1f} deg: "
                   f"{n_lab} labelled trunks", flush=True)
+        if drive_poses:
+            drive = out / "drive"
+            if drive.exists():
+                shutil.rmtree(drive)
+            n_seen = _write_drive(drive, true_rig, drive_poses, [f.result() for f in drive_futs])
     cols = list(truth_rows[0].keys())
     lines = [",".join(cols)] + [",".join(r[c] for c in cols) for r in truth_rows]
     write_text_atomic(out / "truth.csv", "\n".join(lines) + "\n")
@@ -231,8 +323,16 @@ def run(args) -> int:
             print(f"  {name}: heading {h:+.2f} deg (true {pose_kw['yaw_deg']:+.2f}), "
                   f"offset {o:+.3f} m (true {pose_kw['offset_m']:+.3f})", flush=True)
 
+    if drive_poses:
+        _step(7, n_steps, f"mapping a short drive ({len(drive_poses)} pairs, no odometry) with the calibrated rig")
+        t_map = time.perf_counter()
+        _map_step(out, drive, n_seen)
+        print(f"  (map step {time.perf_counter() - t_map:.0f} s)")
+
     took = time.perf_counter() - t0
     print(f"\ndemo finished in {took:.0f} s; everything is in {out}/: calibrated-rig.yaml, "
           "calibration-report/, pairs/, boxes/, truth.csv, trunks_boxes.csv, trunks_stereo.csv, "
-          "report_*.md|csv|tex|json, report-plots-*/, annotated/, navline/")
+          "report_*.md|csv|tex|json, report-plots-*/, annotated/, navline/"
+          + (", drive/ (the mapped drive and its truth), map/ (trees.csv, trajectory.csv, rows.json, "
+             "map.png, map_report.md|json)" if drive_poses else ""))
     return 0
