@@ -134,3 +134,48 @@ def test_geo_from_map_against_the_meridian_arc():
     assert lat[0] == pytest.approx(45.0) and lon[0] > 7.0
     with pytest.raises(ValidationError):
         mf.parse_origin("45,7")
+
+
+# -- --detector stereo against the exact boxes (issue 15: recall and duplicates within 5 points) ------------
+STEREO_VS_BOXES_POINTS = 5.0     # percentage points, recall; duplicates: the same bound on their share
+
+
+@pytest.mark.slow
+def test_map_with_the_stereo_finder_matches_the_exact_boxes(tmp_path, cli):
+    """A 640x360 20-pair pitched, low-light drive (seed 14, judged, not tuned on; level seed 13 was
+    measured too: 100 % recall and 0 duplicates with both): ``map --detector stereo`` against
+    ``map --boxes`` with the same scoring (targets: the trees boxed in >= 2 pairs within 9 m)."""
+    from stereoloc.io.boxes import write_voc
+    from stereoloc.io.images import write_image
+    from stereoloc.io.rigfiles import save_rig
+    from stereoloc.rig import ImageSize
+    from stereoloc.sim import CameraPose, OrchardParams, example_rig, orchard_scene
+    from stereoloc.sim.sequence import DRIVES, drive_poses, render_drive, score_drive, true_map, true_trajectory
+
+    seed, d = 14, DRIVES["pitched-low-light"]
+    scene = orchard_scene(OrchardParams(), seed=seed)
+    poses = drive_poses(CameraPose(height_m=d["height_m"], pitch_deg=d["pitch_deg"], roll_deg=d["roll_deg"]),
+                        n_pairs=20, seed=seed)
+    seq = render_drive(example_rig().scaled(ImageSize(640, 360)), scene, poses, seed=seed, light=d["light"])
+    for i, p in enumerate(seq):
+        write_image(tmp_path / "pairs" / f"{i:06d}_left.png", p.left)
+        write_image(tmp_path / "pairs" / f"{i:06d}_right.png", p.right)
+        write_voc(tmp_path / "boxes" / f"{i:06d}_left.xml", p.labelled_boxes(),
+                  image_path=tmp_path / "pairs" / f"{i:06d}_left.png", image_size=p.rig.image_size)
+    save_rig(seq[0].rig, tmp_path / "rig.yaml")
+    base = ["map", "--rig", tmp_path / "rig.yaml", "--pairs", tmp_path / "pairs", "--no-progress"]
+    assert cli(*base, "--boxes", tmp_path / "boxes", "-o", tmp_path / "boxes_map")[0] == 0
+    assert cli(*base, "--detector", "stereo", "-o", tmp_path / "stereo_map")[0] == 0
+    by_image = {}
+    for fix, _ in mf.read_observations(tmp_path / "boxes_map" / "observations.csv"):
+        by_image.setdefault(fix.image, []).append(fix)
+    seen = [[(t.id, t.distance_m, f.ok and "truncated" not in f.flag_set)
+             for t, f in zip(p.labelled_truth(), by_image.get(f"{i:06d}_left.png", []))] for i, p in enumerate(seq)]
+    truth, traj = true_map(scene, poses[0].pose), true_trajectory(poses)
+    s = {k: score_drive(mf.read_trees(tmp_path / f"{k}_map" / "trees.csv"),
+                        mf.read_trajectory(tmp_path / f"{k}_map" / "trajectory.csv"), truth, traj, seen)
+         for k in ("boxes", "stereo")}
+    assert s["boxes"].n_target >= 10
+    assert abs(s["stereo"].recall - s["boxes"].recall) * 100 <= STEREO_VS_BOXES_POINTS, s
+    dup = {k: v.duplicates / max(v.n_ok, 1) for k, v in s.items()}
+    assert abs(dup["stereo"] - dup["boxes"]) * 100 <= STEREO_VS_BOXES_POINTS, s
