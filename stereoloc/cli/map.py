@@ -191,8 +191,11 @@ def _locate_drive(args, rig, mount, opts, boxes_path):
                 bar.close()
         outcomes = [done[i] for i in sorted(done)]
     else:
-        outcomes = _locate_stream(args, _bag_items(args) if args.bag else _video(args.sbs),
-                                  dataclasses.replace(job, prefetch=False), DEFAULT_CHUNK_SIZE, Chunk)
+        # a bag's images take the folder's grey decoding (the same map as its extracted
+        # folder); a video's frames stay as decoded, as `locate --sbs VIDEO` takes them
+        job = dataclasses.replace(job, prefetch=False, grey=job.grey and bool(args.bag))
+        outcomes = _locate_stream(args, _bag_items(args) if args.bag else _video(args.sbs), job,
+                                  DEFAULT_CHUNK_SIZE, Chunk)
     for chunk, res in outcomes:
         cn = [it[0] for it in chunk.items]
         fx, fl = fixes_by_pair(cn, res)
