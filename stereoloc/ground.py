@@ -1,6 +1,6 @@
 """The orchard ground frame G: from the rig's mount, or fitted to ground points per pair.
 
-``GroundModel.T_ground_cam`` maps the LEFT camera frame into G (docs/conventions.md: origin on
+``GroundModel.T_G_cam`` maps the LEFT camera frame into G (docs/conventions.md: origin on
 the ground below the left optical centre, x right, y down, z forward along the heading).
 
 - :func:`ground_from_mount` uses the known mount (height, pitch, roll).
@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import LocalisationError, ValidationError
-from .frames import (T_from_Rt, T_ground_cam_from_mount, mount_from_R_ground_cam, transform_points)
+from .frames import T_from_Rt, T_G_cam_from_mount, mount_from_R_G_cam, transform_points
 from .rig import Mount
 
 _NAN = float("nan")
@@ -38,8 +38,8 @@ class GroundModel:
 
     Attributes
     ----------
-    T_ground_cam : (4, 4) float
-        Left camera frame -> G.
+    T_G_cam : (4, 4) float
+        Left camera frame -> G (``T_ground_cam``: its deprecated alias, before 0.2.0).
     height_m, pitch_deg, roll_deg : float
         The mount these correspond to (docs/conventions.md signs).
     source : str
@@ -50,7 +50,7 @@ class GroundModel:
         RMS distance of the inliers from the plane (NaN for a mount).
     """
 
-    T_ground_cam: np.ndarray
+    T_G_cam: np.ndarray
     height_m: float
     pitch_deg: float
     roll_deg: float
@@ -59,13 +59,18 @@ class GroundModel:
     rms_m: float = float("nan")
 
     @property
+    def T_ground_cam(self) -> np.ndarray:
+        """Deprecated alias of :attr:`T_G_cam` (removed in 0.3.0)."""
+        return self.T_G_cam
+
+    @property
     def up_cam(self) -> np.ndarray:
         """Unit vector pointing up (against gravity), left camera frame (3,)."""
-        return -self.T_ground_cam[1, :3]
+        return -self.T_G_cam[1, :3]
 
     def ground_from_cam(self, p_cam: np.ndarray) -> np.ndarray:
         """Points (N, 3) left camera frame -> G."""
-        return transform_points(self.T_ground_cam, p_cam)
+        return transform_points(self.T_G_cam, p_cam)
 
     @property
     def mount(self) -> Mount:
@@ -76,8 +81,8 @@ def ground_from_mount(mount: Mount) -> GroundModel:
     """The ground frame of a rig with a known ``mount``."""
     if not isinstance(mount, Mount):
         raise ValidationError("expected a Mount (height_m, pitch_deg, roll_deg)", field="mount")
-    T = T_ground_cam_from_mount(mount.height_m, mount.pitch_deg, mount.roll_deg)
-    return GroundModel(T, mount.height_m, mount.pitch_deg, mount.roll_deg, "mount")
+    T_G_cam = T_G_cam_from_mount(mount.height_m, mount.pitch_deg, mount.roll_deg)
+    return GroundModel(T_G_cam, mount.height_m, mount.pitch_deg, mount.roll_deg, "mount")
 
 
 def ground_from_plane(normal_cam: np.ndarray, offset_m: float, *, n_inliers: int = 0,
@@ -107,9 +112,9 @@ def ground_from_plane(normal_cam: np.ndarray, offset_m: float, *, n_inliers: int
     fwd /= np.linalg.norm(fwd)
     right = np.cross(down, fwd)
     R_G_cam = np.stack([right, down, fwd])       # rows: G's axes in camera coordinates
-    pitch, roll = mount_from_R_ground_cam(R_G_cam)
-    T = T_from_Rt(R_G_cam, [0.0, -height, 0.0])
-    return GroundModel(T, height, pitch, roll, "fit", int(n_inliers), float(rms_m))
+    pitch, roll = mount_from_R_G_cam(R_G_cam)
+    T_G_cam = T_from_Rt(R_G_cam, [0.0, -height, 0.0])
+    return GroundModel(T_G_cam, height, pitch, roll, "fit", int(n_inliers), float(rms_m))
 
 
 def fit_ground_plane(points_cam: np.ndarray, *, distance_threshold_m: float = 0.03,
@@ -185,7 +190,7 @@ def fit_ground_plane(points_cam: np.ndarray, *, distance_threshold_m: float = 0.
     rms = float(np.sqrt(np.mean((p[inl] @ a[:3] + a[3]) ** 2)))
     g = ground_from_plane(a[:3], a[3], n_inliers=int(inl.sum()), rms_m=rms)
     if prior_mount is not None:
-        up_prior = -T_ground_cam_from_mount(prior_mount.height_m, prior_mount.pitch_deg,
+        up_prior = -T_G_cam_from_mount(prior_mount.height_m, prior_mount.pitch_deg,
                                             prior_mount.roll_deg)[1, :3]
         tilt = math.degrees(math.acos(float(np.clip(up_prior @ g.up_cam, -1, 1))))
         if tilt > max_tilt_deg:
@@ -221,7 +226,7 @@ def ground_for_pair(rect, left: np.ndarray, right: np.ndarray, *, mount: Mount |
                                                    [det.xmin, det.ymax], [det.xmax, det.ymax]]))
         m = 0.15 * max(1.0, det.width_px)
         boxes.append((c[:, 0].min() - m, c[:, 1].min() - m, c[:, 0].max() + m, c[:, 1].max() + 3))
-    pts = ground_points(rect, disp, exclude_boxes_rect=boxes, step=step_px)
+    pts = ground_points(rect, disp, exclude_boxes_rect=boxes, step_px=step_px)
     return fit_ground_plane(pts, seed=seed, prior_mount=mount)
 
 
@@ -433,20 +438,22 @@ def _median(a) -> float:
     return float(a[m]) if a.size % 2 else 0.5 * float(a[m - 1] + a[m])
 
 
-def ground_points(rect, disparity_px: np.ndarray, *, exclude_boxes_rect=(), step: int = 2,
-                  min_row_frac: float = 0.5, max_distance_m: float = 12.0) -> np.ndarray:
+def ground_points(rect, disparity_px: np.ndarray, *, exclude_boxes_rect=(), step_px: int = 2,
+                  min_row_frac: float = 0.5, max_distance_m: float = 12.0, step: int | None = None) -> np.ndarray:
     """Candidate ground points (N, 3), LEFT camera frame, from a rectified disparity map.
 
-    Takes every ``step``-th pixel of the lower ``1 - min_row_frac`` of the image with a valid
+    Takes every ``step_px``-th pixel (``step``: its deprecated spelling before 0.2.0) of the lower ``1 - min_row_frac`` of the image with a valid
     disparity, outside the rectified boxes ``exclude_boxes_rect`` (sequence of
     ``(x0, y0, x1, y1)``), triangulates it, and keeps points below the optical centre
     (camera y > 0) closer than ``max_distance_m``.
     """
+    if step is not None:
+        step_px = step
     d = np.asarray(disparity_px)
     H, W = d.shape
     r0 = int(H * min_row_frac)
-    vv, uu = np.mgrid[r0:H:step, 0:W:step]
-    dd = d[r0:H:step, 0:W:step].astype(float)
+    vv, uu = np.mgrid[r0:H:step_px, 0:W:step_px]
+    dd = d[r0:H:step_px, 0:W:step_px].astype(float)
     keep = np.isfinite(dd)
     for (x0, y0, x1, y1) in exclude_boxes_rect:
         keep &= ~((uu >= x0) & (uu <= x1) & (vv >= y0) & (vv <= y1))
@@ -466,12 +473,12 @@ from .lines import Line2D, as_points_2d  # noqa: E402
 __all__ += ["ground_from_pixels", "ground_line_from_image"]
 
 
-def ground_from_pixels(uv_px, camera, T_ground_cam: np.ndarray) -> np.ndarray:
+def ground_from_pixels(uv_px, camera, T_G_cam: np.ndarray) -> np.ndarray:
     """Where the rays through pixels meet the ground plane: ``(x_m, z_m)`` (N, 2) in G.
 
     ``uv_px`` (N, 2) in the original image of ``camera`` (a :class:`stereoloc.rig.CameraModel`)
-    is undistorted, turned into rays, moved to G with ``T_ground_cam`` (4, 4; e.g.
-    ``Mount.T_ground_cam()``) and intersected with ``y = 0``. Monocular and only as good as the
+    is undistorted, turned into rays, moved to G with ``T_G_cam`` (4, 4; e.g.
+    ``Mount.T_G_cam()``) and intersected with ``y = 0``. Monocular and only as good as the
     flat-ground and mount assumptions; NaN where a ray does not reach the ground ahead (at or
     above the horizon).
     """
@@ -480,7 +487,7 @@ def ground_from_pixels(uv_px, camera, T_ground_cam: np.ndarray) -> np.ndarray:
     fin = np.all(np.isfinite(uv), axis=1)
     if not np.any(fin):
         return out
-    T = np.asarray(T_ground_cam, dtype=float)
+    T = np.asarray(T_G_cam, dtype=float)
     rays = camera.rays_from_pixels(uv[fin]) @ T[:3, :3].T
     o = T[:3, 3]
     down = rays[:, 1] > 1e-9
@@ -492,7 +499,7 @@ def ground_from_pixels(uv_px, camera, T_ground_cam: np.ndarray) -> np.ndarray:
     return out
 
 
-def ground_line_from_image(line: Line2D, camera, T_ground_cam: np.ndarray, *,
+def ground_line_from_image(line: Line2D, camera, T_G_cam: np.ndarray, *,
                            v_px: tuple[float, float]) -> Line2D | None:
     """The ground line (frame G) that an image line is the picture of.
 
@@ -507,7 +514,7 @@ def ground_line_from_image(line: Line2D, camera, T_ground_cam: np.ndarray, *,
     if uv is None:
         return None
     v = np.asarray(v_px, dtype=float).reshape(2)
-    xz = ground_from_pixels(np.stack([uv[0] * v + uv[1], v], axis=1), camera, T_ground_cam)
+    xz = ground_from_pixels(np.stack([uv[0] * v + uv[1], v], axis=1), camera, T_G_cam)
     if not np.all(np.isfinite(xz)) or float(np.hypot(*(xz[1] - xz[0]))) == 0.0:
         return None
     return Line2D(xz[0], xz[1] - xz[0], "ground")

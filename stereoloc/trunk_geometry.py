@@ -100,7 +100,7 @@ def _ground_disparity(rect, ground, uc_px, vc_px, min_distance_m, max_distance_m
         return _NAN
     rx, ry = (uc_px - rect.cx_px) / rect.fx_px, (vc_px - rect.cy_px) / rect.fy_px
     # G's down axis in the rectified frame: row 1 of R_G_cam @ R1^T
-    down = (ground.T_ground_cam[1, :3] @ rect.R1.T).tolist()
+    down = (ground.T_G_cam[1, :3] @ rect.R1.T).tolist()
     ray_down = down[0] * rx + down[1] * ry + down[2]
     if ray_down <= 1e-6:
         return _NAN

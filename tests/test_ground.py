@@ -29,9 +29,9 @@ def ground_cloud(mount: Mount, n=3000, noise_m=0.005, n_out=600, seed=0):
 def test_from_mount_is_the_conventions_transform():
     m = Mount(1.2, 4.0, -1.5)
     g = ground_from_mount(m)
-    assert np.allclose(g.T_ground_cam, T_G_cam_from_mount(1.2, 4.0, -1.5))
+    assert np.allclose(g.T_G_cam, T_G_cam_from_mount(1.2, 4.0, -1.5))
     assert g.source == "mount" and g.mount == m
-    assert np.allclose(g.up_cam, -g.T_ground_cam[1, :3])
+    assert np.allclose(g.up_cam, -g.T_G_cam[1, :3])
     with pytest.raises(ValidationError, match="Mount"):
         ground_from_mount((1.0, 0, 0))
 
@@ -47,13 +47,13 @@ def test_fit_recovers_mount_with_outliers(mount):
     assert 0.9 * n_in <= g.n_inliers <= n_in + 20           # the planted outliers are rejected
     assert g.rms_m < 0.01
     again = fit_ground_plane(pts, seed=1)
-    assert np.allclose(again.T_ground_cam, g.T_ground_cam)   # seeded: reproducible
+    assert np.allclose(again.T_G_cam, g.T_G_cam)   # seeded: reproducible
 
 
 def test_plane_normal_either_way():
     a = ground_from_plane([0, -1, 0], 1.0)
     b = ground_from_plane([0, 2, 0], -2.0)
-    assert np.allclose(a.T_ground_cam, b.T_ground_cam)
+    assert np.allclose(a.T_G_cam, b.T_G_cam)
     assert a.height_m == pytest.approx(1.0) and a.pitch_deg == pytest.approx(0.0, abs=1e-12)
 
 
@@ -83,7 +83,7 @@ def test_ground_points_from_disparity():
     with np.errstate(divide="ignore", invalid="ignore"):
         Z = np.where(vv > rect.cy_px + 1, rect.fy_px * 1.0 / (vv - rect.cy_px), np.nan)
     disp = rect.disparity_from_depth(Z).astype(np.float32)
-    pts = ground_points(rect, disp, exclude_boxes_rect=[(600, 400, 700, 720)], step=4)
+    pts = ground_points(rect, disp, exclude_boxes_rect=[(600, 400, 700, 720)], step_px=4)
     assert len(pts) > 1000
     p_rect = rect.rect_from_left(pts)
     assert np.allclose(p_rect[:, 1], 1.0, atol=1e-6)
@@ -107,3 +107,13 @@ def test_numpy_ransac_without_open3d(monkeypatch):
     pts, _ = ground_cloud(mount, n=1500, n_out=300)
     g = fit_ground_plane(pts, seed=2, num_iterations=200)
     assert abs(g.pitch_deg - 3.0) < ANGLE_TOL_DEG and abs(g.height_m - 1.1) < HEIGHT_TOL_M
+
+
+def test_renamed_ground_names_keep_their_old_spelling():
+    g = ground_from_mount(Mount(1.1, 3.0, 1.0))
+    assert g.T_ground_cam is g.T_G_cam                     # deprecated alias (CHANGELOG 0.2.0)
+    from stereoloc.sim import example_rig
+
+    rect = rectify(example_rig().scaled((320, 180)))
+    disp = np.full((180, 320), 20.0, np.float32)
+    assert np.array_equal(ground_points(rect, disp, step=3), ground_points(rect, disp, step_px=3))

@@ -116,7 +116,7 @@ def test_boxes_are_in_the_original_image_at_the_contact(results):
     visible trunk: same bottom-midpoint (a fraction of the width) and a large overlap."""
     dv, du_frac, ious = [], [], []
     for pair, res, fixes in results:
-        T_cam_G = np.linalg.inv(pair.pose.T_ground_cam())
+        T_cam_G = np.linalg.inv(pair.pose.T_G_cam())
         for r in _match(pair, res, fixes):
             t = pair.truth[r["j"]]
             if r["gap"] > CONTACT_TOL_M:

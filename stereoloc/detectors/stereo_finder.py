@@ -211,7 +211,7 @@ def _roi_rows(rect, ground, cfg) -> int:
     zs = np.array([cfg.min_distance_m, 3.0, 6.0, cfg.max_distance_m])
     X, Z = np.meshgrid(xs, zs)
     p_G = np.stack([X.ravel(), np.full(X.size, -top), Z.ravel()], axis=1)
-    T_cam_G = np.linalg.inv(ground.T_ground_cam)
+    T_cam_G = np.linalg.inv(ground.T_G_cam)
     p_left = p_G @ T_cam_G[:3, :3].T + T_cam_G[:3, 3]
     p_rect = rect.rect_from_left(p_left)
     ok = p_rect[:, 2] > 0.1
@@ -227,7 +227,7 @@ def _ground_model(rect, disp, rig, cfg, flags):
     mount = rig.mount
     if cfg.ground == "auto":
         try:
-            pts = ground_points(rect, disp, step=2, max_distance_m=cfg.max_distance_m)
+            pts = ground_points(rect, disp, step_px=2, max_distance_m=cfg.max_distance_m)
             return fit_ground_plane(pts, prior_mount=mount, max_tilt_deg=cfg.max_tilt_deg)
         except LocalisationError:
             flags.append("ground_fit_failed")
@@ -298,7 +298,7 @@ def find_trunks(rig, left_bgr: np.ndarray, right_bgr: np.ndarray, config: Stereo
         ok &= texture_map(rl, preset.block_size)[y0:H:s, 0:u1 - u0:s] >= cfg.min_texture_grey_px
     u, v, d = (uu[ok] + u0).astype(float), vv[ok].astype(float), dd[ok].astype(float)
     p_rect = rect.points_from_disparity(np.stack([u, v], axis=1), d)
-    T_G_rect = ground.T_ground_cam @ rect.T_left_rect         # one transform for all points
+    T_G_rect = ground.T_G_cam @ rect.T_left_rect         # one transform for all points
     p_G = p_rect @ T_G_rect[:3, :3].T + T_G_rect[:3, 3]
     h = -p_G[:, 1]
     rng = np.hypot(p_G[:, 0], p_G[:, 2])
@@ -429,7 +429,7 @@ def _trunk_from_candidate(c, rect, ground, cfg, p_G, h, u_all, d_all, s):
     # the base was tried: grass and weeds bias it upwards (several px at 8 m)
     # follow the trunk up for the box's top: slices above the band still filled in its columns
     top_h = _observed_top(c, rect, p_G, h, u_all, d_all, cfg, s)
-    T_cam_G = np.linalg.inv(ground.T_ground_cam)
+    T_cam_G = np.linalg.inv(ground.T_G_cam)
 
     def rect_px(points_G):
         p_left = points_G @ T_cam_G[:3, :3].T + T_cam_G[:3, 3]

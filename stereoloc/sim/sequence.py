@@ -162,7 +162,7 @@ def render_drive(rig, scene: Scene, poses, *, seed: int = 0, progress=None, **re
 def _T_map_alley(first: CameraPose) -> np.ndarray:
     from ..frames import invert_T
 
-    return invert_T(first.T_alley_ground())
+    return invert_T(first.T_alley_G())
 
 
 def true_map(scene: Scene, first: CameraPose) -> tuple[TreeTruth, ...]:
@@ -184,7 +184,7 @@ def true_trajectory(poses) -> tuple[PoseTruth, ...]:
     T_M_A = _T_map_alley(poses[0].pose)
     out = []
     for fp in poses:
-        T = T_M_A @ fp.pose.T_alley_ground()
+        T = T_M_A @ fp.pose.T_alley_G()
         out.append(PoseTruth(int(fp.frame), float(T[0, 3]), float(T[2, 3]),
                              float(fp.pose.yaw_deg - poses[0].pose.yaw_deg)))
     return tuple(out)
