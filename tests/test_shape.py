@@ -29,7 +29,6 @@ MAX_FUNCTION_LINES = 100
 #: fails the test (so the list only shrinks).
 KNOWN_LONG_MODULES: dict[str, str] = {}
 KNOWN_LONG_FUNCTIONS = {
-    ("detectors/stereo_finder.py", "find_trunks"): "13loc (135 lines)",
 }
 
 

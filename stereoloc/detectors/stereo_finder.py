@@ -259,7 +259,6 @@ def find_trunks(rig, left_bgr: np.ndarray, right_bgr: np.ndarray, config: Stereo
     -------
     FinderResult, trunks nearest first.
     """
-    from scipy import ndimage
 
     from ..disparity import compute_disparity, sgbm_preset
     from ..rectification import rectify
@@ -311,6 +310,29 @@ def find_trunks(rig, left_bgr: np.ndarray, right_bgr: np.ndarray, config: Stereo
     if n_band == 0:
         return FinderResult((), ground, 0, (), tuple(flags))
 
+    cands = _band_candidates(uB, vB, dB, hB, rect, cfg, preset, (u0, u1), rl, rr, rejected, diagnostics)
+    cands = suppress_overlaps(cands)
+    trunks = []
+    for c in cands:
+        t = _trunk_from_candidate(c, rect, ground, cfg, p_G, h, u, d, s)
+        if t is None:
+            _count(rejected, "out_of_range")
+            continue
+        trunks.append(t)
+    trunks.sort(key=lambda t: t.distance_m)
+    return FinderResult(tuple(trunks), ground, n_band, tuple(sorted(rejected.items())), tuple(flags))
+
+
+def _band_candidates(uB, vB, dB, hB, rect, cfg, preset, cols, rl, rr, rejected: dict,
+                     diagnostics: list | None) -> list[dict]:
+    """The trunk candidates among the band points ``uB, vB, dB, hB`` (rectified canvas columns
+    ``cols = (u0, u1)``): clusters of a u-disparity grid, split into column runs, each judged by
+    :func:`evaluate`; narrow silhouette pairs merged. Rejections are counted in ``rejected``."""
+    from scipy import ndimage
+
+    u0, u1 = cols
+    s = int(cfg.step_px)
+    lo, hi = cfg.band_m
     # u-disparity grid of the band points; a cell is occupied when its column holds a good
     # share of the rows an upright surface spanning the band would fill at that disparity
     dbin = float(cfg.disparity_bin_px)
@@ -326,7 +348,7 @@ def find_trunks(rig, left_bgr: np.ndarray, right_bgr: np.ndarray, config: Stereo
     occupied = grid >= np.maximum(3.0, cfg.column_fill * rows_expected)[None, :]
     labels, n_lab = ndimage.label(occupied, structure=np.ones((3, 3), bool))
     if n_lab == 0:
-        return FinderResult((), ground, n_band, (), tuple(flags))
+        return []
     point_label = labels[ui, di]
 
     order = np.argsort(point_label, kind="stable")
@@ -362,16 +384,7 @@ def find_trunks(rig, left_bgr: np.ndarray, right_bgr: np.ndarray, config: Stereo
             diagnostics.append({k: v for k, v in c.items() if k != "v_band"})
         cands.append(c)
 
-    cands = suppress_overlaps(cands)
-    trunks = []
-    for c in cands:
-        t = _trunk_from_candidate(c, rect, ground, cfg, p_G, h, u, d, s)
-        if t is None:
-            _count(rejected, "out_of_range")
-            continue
-        trunks.append(t)
-    trunks.sort(key=lambda t: t.distance_m)
-    return FinderResult(tuple(trunks), ground, n_band, tuple(sorted(rejected.items())), tuple(flags))
+    return cands
 
 
 def _count(rejected: dict, reason: str) -> None:
