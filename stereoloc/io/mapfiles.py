@@ -142,14 +142,18 @@ def write_rows_json(path, doc: dict) -> Path:
     return write_text_atomic(path, dumps(doc) + "\n")
 
 
-def read_rows_json(path) -> dict:
-    p = Path(path)
+def _read_json(p: Path):
     try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
+        return json.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise FileFormatError("no such file", source=p) from None
     except (OSError, ValueError) as e:
         raise FileFormatError(f"not JSON: {e}", source=p) from None
+
+
+def read_rows_json(path) -> dict:
+    p = Path(path)
+    doc = _read_json(p)
     if not isinstance(doc, dict) or "rows" not in doc or "pairs" not in doc:
         raise FileFormatError("not a rows.json of stereoloc map (no 'rows' and 'pairs')", source=p)
     return doc
@@ -210,12 +214,7 @@ def write_trees_geojson(path, trees, *, origin=None) -> Path:
 
 def read_trees_geojson(path) -> dict:
     p = Path(path)
-    try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise FileFormatError("no such file", source=p) from None
-    except (OSError, ValueError) as e:
-        raise FileFormatError(f"not JSON: {e}", source=p) from None
+    doc = _read_json(p)
     if not isinstance(doc, dict) or doc.get("type") != "FeatureCollection":
         raise FileFormatError("not a GeoJSON FeatureCollection", source=p, field="type")
     return doc
