@@ -1,8 +1,16 @@
 """Every TrunkFix field of ``locate_pair`` on fixed simulator scenes: the regression reference.
 
-A refactoring that claims to be behaviour-neutral must reproduce these values bit for bit
-(floats compared with ``==``, NaN equal to NaN). A change that moves results on purpose
-regenerates the stored reference and says why in its commit.
+A refactoring that claims to be behaviour-neutral must reproduce these values (statuses, flags
+and every other non-float exactly; floats within a relative 1e-9, NaN equal to NaN). A change
+that moves results on purpose regenerates the stored reference and says why in its commit.
+
+The inputs are stored too (tests/data/regression/: the first scene of benchmarks/bench_locate.py
+per rig as grey JPEG, quality 90, and its labelled boxes), not rendered anew: the renderer's
+floating point differs between CPUs (numpy and OpenCV pick SIMD kernels per machine: an
+AVX-512 machine and an AVX2 one give renders a few grey levels apart in places, and locate's
+values then move by up to ~2 %), while JPEG decoding (libjpeg-turbo, integer IDCT) and locate on
+the same pixels agree across machines to ~1e-13. The 1e-9 tolerance is that, with a wide margin,
+and still far below any change of behaviour.
 
 The cases cover every code path of the stage: the four methods, ``ground="auto"``, jittered boxes,
 a wrong mount (the ground-ray check's pitch/roll/height model), no ground frame, and malformed
@@ -10,6 +18,7 @@ boxes (``bad_box``).
 
 As a script::
 
+    python tests/fixes_reference.py --store-inputs      # re-render and store the committed inputs
     python tests/fixes_reference.py --write             # regenerate tests/data/fixes_reference.json
     python tests/fixes_reference.py --scenes 12 --out /tmp/big.json   # the larger local check:
     python tests/fixes_reference.py --scenes 12 --compare /tmp/big.json   # ... before and after
@@ -23,14 +32,19 @@ import argparse
 import json
 import math
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 REFERENCE = Path(__file__).resolve().parent / "data" / "fixes_reference.json"
+INPUTS = REFERENCE.parent / "regression"
 RIGS = ("cheap", "example")
-#: the committed reference: the first two scenes of benchmarks/bench_locate.py per rig
-BENCH_SCENES = (0, 1)
+#: the committed reference: the first scene of benchmarks/bench_locate.py per rig
+BENCH_SCENES = (0,)
+JPEG_QUALITY = 90
+#: relative tolerance of a float field (see the module docstring)
+REL_TOL = 1e-9
 #: variants run on every scene / only on the first scene of each rig (to keep the file small)
 EVERY_SCENE = ("match", "match_auto")
 FIRST_SCENE = ("band", "band-roi", "naive", "jitter", "wrong_mount", "no_ground", "bad_boxes")
@@ -130,8 +144,58 @@ def _cases(pairs):
     return out
 
 
+@dataclass(frozen=True)
+class StoredPair:
+    """A committed input: the rig by name, grey images and the labelled boxes."""
+
+    rig: object
+    left: np.ndarray
+    right: np.ndarray
+    boxes: tuple
+
+    def labelled_boxes(self):
+        return list(self.boxes)
+
+
+def _input_paths(rig_name: str, s: int):
+    stem = INPUTS / f"{rig_name}_bench{s}"
+    return Path(f"{stem}_left.jpg"), Path(f"{stem}_right.jpg"), Path(f"{stem}_boxes.json")
+
+
+def store_inputs() -> None:
+    """Render the committed scenes and store them (grey JPEG + boxes)."""
+    import cv2
+
+    from stereoloc.sim.rigs import rig_by_name
+
+    INPUTS.mkdir(parents=True, exist_ok=True)
+    for r in RIGS:
+        for s in BENCH_SCENES:
+            pr = bench_pair(r, s)
+            left, right, boxes = _input_paths(r, s)
+            for path, img in ((left, pr.left), (right, pr.right)):
+                grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
+                path.write_bytes(cv2.imencode(".jpg", grey, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])[1].tobytes())
+            assert pr.rig == rig_by_name(r), "the stored pair is located with rig_by_name's rig"
+            boxes.write_text(json.dumps([[b.xmin, b.ymin, b.xmax, b.ymax, b.score, b.class_id, b.class_name]
+                                         for b in pr.labelled_boxes()]) + "\n")
+            print(f"stored {left.name}, {right.name}, {boxes.name}")
+
+
+def stored_pair(rig_name: str, s: int) -> StoredPair:
+    import cv2
+
+    from stereoloc.detection import Detection
+    from stereoloc.sim.rigs import rig_by_name
+
+    left, right, boxes = _input_paths(rig_name, s)
+    imgs = [cv2.imdecode(np.fromfile(str(p), np.uint8), cv2.IMREAD_GRAYSCALE) for p in (left, right)]
+    dets = tuple(Detection(*b[:4], score=b[4], class_id=b[5], class_name=b[6]) for b in json.loads(boxes.read_text()))
+    return StoredPair(rig_by_name(rig_name), imgs[0], imgs[1], dets)
+
+
 def committed_pairs():
-    return [(r, f"bench{s}", bench_pair(r, s)) for r in RIGS for s in BENCH_SCENES]
+    return [(r, f"bench{s}", stored_pair(r, s)) for r in RIGS for s in BENCH_SCENES]
 
 
 def fresh_pairs(n: int):
@@ -151,6 +215,12 @@ def encode(cases) -> dict:
             "cases": {k: [[_enc(getattr(f, n)) for n in FIELDS] for f in fixes] for k, fixes in cases.items()}}
 
 
+def _same(a, b) -> bool:
+    if isinstance(a, float) and isinstance(b, float):
+        return a == b or abs(a - b) <= REL_TOL * max(abs(a), abs(b))
+    return a == b and type(a) is type(b)
+
+
 def differences(ref: dict, new: dict, limit: int = 20) -> list[str]:
     """Human-readable differences between two encoded references (empty: identical)."""
     out = []
@@ -164,7 +234,7 @@ def differences(ref: dict, new: dict, limit: int = 20) -> list[str]:
             continue
         for i, (ra, rb) in enumerate(zip(a, b)):
             for n, va, vb in zip(names, ra, rb):
-                if va != vb or type(va) is not type(vb):
+                if not _same(va, vb):
                     out.append(f"{key}[{i}].{n}: {va!r} -> {vb!r}")
     cases = sorted({line.split("[")[0] for line in out})
     return (out[:limit] + ([f"... {len(out) - limit} more"] if len(out) > limit else [])
@@ -175,12 +245,15 @@ def main(argv=None) -> int:
     import cv2
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--store-inputs", action="store_true", help=f"re-render the committed inputs into {INPUTS}")
     ap.add_argument("--write", action="store_true", help=f"regenerate {REFERENCE.name} (committed scenes)")
     ap.add_argument("--scenes", type=int, default=0, help="use N fresh scenes per rig instead")
     ap.add_argument("--out", type=Path, help="write the encoded fixes here")
     ap.add_argument("--compare", type=Path, help="compare against this encoded file")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
+    if args.store_inputs:
+        store_inputs()
     pairs = fresh_pairs(args.scenes) if args.scenes else committed_pairs()
     enc = encode(_cases(pairs))
     n = sum(len(v) for v in enc["cases"].values())

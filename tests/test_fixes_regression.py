@@ -1,6 +1,8 @@
 """Every TrunkFix field of locate_pair against the stored reference (tests/data/fixes_reference.json).
 
-The comparison is exact: floats with ``==`` (NaN equal to NaN), strings as they are. A change
+The comparison is exact for statuses, flags and every non-float; floats agree within a relative
+1e-9 (NaN equal to NaN): the inputs are stored images, so what is left between machines is the
+order of floating-point operations (~1e-13, see tests/fixes_reference.py). A change
 that moves results on purpose regenerates the reference (``python tests/fixes_reference.py
 --write``) and says why in its commit; a refactoring never does.
 
@@ -48,11 +50,20 @@ def test_reference_covers_every_path(stored):
                      "truncated", "inconsistent", "weak", "few_valid"}
 
 
-def test_differences_reports_a_changed_bit(stored):
+def _with_float_changed(stored, rel: float):
     key = sorted(stored["cases"])[0]
     changed = json.loads(json.dumps(stored))
     row = changed["cases"][key][0]
-    i = next(k for k, v in enumerate(row) if isinstance(v, float))
-    row[i] = row[i] + abs(row[i]) * 2.0 ** -52 + 1e-300
-    assert fr.differences(stored, changed)
+    i = next(k for k, v in enumerate(row) if isinstance(v, float) and v != 0.0)
+    row[i] = row[i] * (1.0 + rel)
+    return changed
+
+
+def test_differences_reports_a_changed_value(stored):
+    assert fr.differences(stored, _with_float_changed(stored, 1e-8))
+    assert not fr.differences(stored, _with_float_changed(stored, 1e-12))
     assert not fr.differences(stored, json.loads(json.dumps(stored)))
+    changed = json.loads(json.dumps(stored))
+    key = sorted(stored["cases"])[0]
+    changed["cases"][key][0][-2] = "no_depth" if changed["cases"][key][0][-2] != "no_depth" else "ok"
+    assert fr.differences(stored, changed)
