@@ -278,6 +278,7 @@ def test_bad_options_raise(seed_views):
         calibrate_stereo(seed_views, BOARDS["seed"], depth_target_pct=0.0)
 
 
+@pytest.mark.slow
 def test_depth_uncertainty_decides_the_verdict_against_the_target(seed_views):
     # the same views: a target far below what 20 views give is flagged with what to add, a
     # generous one is not

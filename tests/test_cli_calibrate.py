@@ -32,6 +32,7 @@ def one_line_error(code, err):
     return lines[0]
 
 
+@pytest.mark.slow
 @pytest.mark.shared
 def test_calibrate_real_set_writes_rig_and_report(cli, shared_data, tmp_path):
     from stereoloc.io.rig import load_rig

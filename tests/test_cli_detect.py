@@ -166,6 +166,7 @@ def test_evaldet_one_class_each_side_with_different_names(tmp_path, cli):
     assert lines["all"][7:] == ["100.0"] * 5
 
 
+@pytest.mark.slow
 def test_detect_stereo_finder_on_a_simulated_pair(tmp_path, cli):
     """`--detector stereo` pairs left/right by name in --images and writes boxes that
     evaldet scores against the simulator's labels."""

@@ -20,6 +20,9 @@ MAP_MAX_RMS_M = 0.05
 MAP_GATE_M = 0.25            # an ok tree farther than this from every true tree is a false tree
 MAP_MAX_END_REL = 0.01       # end of the drive, share of the distance driven (issue 15's target)
 
+#: integration runs of whole commands: in `make test`, not in the `-m "not slow"` loop
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def demo_dir(tmp_path_factory):

@@ -43,6 +43,7 @@ def runnable(path: Path) -> bool:
     return any(tag in SHELL_TAGS | {"python"} for tag, _ in blocks(path))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("doc", [d for d in DOCS if runnable(d)], ids=lambda p: p.name)
 def test_doc_commands_run(doc, tmp_path, monkeypatch, cli):
     for name in ("calib", "examples"):

@@ -42,6 +42,9 @@ MAX_MEAN_DISTANCE_ERR_M = 0.2
 MAX_HEADING_ERR_DEG = 1.0
 MAX_OFFSET_ERR_M = 0.1
 
+#: integration runs of whole commands: in `make test`, not in the `-m "not slow"` loop
+pytestmark = pytest.mark.slow
+
 
 def run(script: str, *args, cwd: Path) -> subprocess.CompletedProcess:
     env = {**os.environ, "MPLBACKEND": "Agg"}

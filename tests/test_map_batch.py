@@ -43,6 +43,7 @@ def _same_files(a, b, names=MAP_FILES):
         assert (a / n).read_text() == (b / n).read_text(), n
 
 
+@pytest.mark.slow
 def test_one_worker_map_is_a_real_map(one_worker):
     trees = mf.read_trees(one_worker / "trees.csv")
     traj = mf.read_trajectory(one_worker / "trajectory.csv")
@@ -96,6 +97,7 @@ def _sequences(drive, root):
     return root
 
 
+@pytest.mark.slow
 def test_sequences_map_every_drive_and_report_the_failed_one(cli, drive, one_worker, tmp_path):
     root = _sequences(drive, tmp_path / "drives")
     code, out, err = cli("map", "--rig", drive / "rig.yaml", "--sequences", root, "-o", tmp_path / "maps",
@@ -134,6 +136,7 @@ def cluster():
         lc.close()
 
 
+@pytest.mark.slow
 def test_cluster_map_and_sequences_equal_one_worker(cli, drive, one_worker, cluster, tmp_path):
     assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
     code, out, err = _map(cli, drive, tmp_path / "m", "--scheduler", cluster.scheduler_address)

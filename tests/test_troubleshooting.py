@@ -12,6 +12,8 @@ import shlex
 import subprocess
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[1]
 DOC = REPO / "docs" / "troubleshooting.md"
 FENCE = re.compile(r"^```(\w*)[^\n]*\n(.*?)^```", re.S | re.M)
@@ -32,6 +34,7 @@ def quoted_runs(text: str):
     return runs
 
 
+@pytest.mark.slow
 def test_quoted_messages_are_what_the_cli_prints(tmp_path, monkeypatch, cli):
     (tmp_path / "calib").symlink_to(REPO / "calib", target_is_directory=True)
     monkeypatch.chdir(tmp_path)
