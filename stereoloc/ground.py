@@ -380,12 +380,38 @@ def _consensus(X: np.ndarray, y: np.ndarray, tol: np.ndarray, *, n_min: int):
     return X, inl, member, np.where(inl, e * e / (tol * tol)[None, :], 0.0)
 
 
+def _wls(X, w, y, prior=None):
+    """Weighted least squares of ``X b = y`` (weights ``w``, an optional prior precision on b)
+    by the normal equations: ``(b, inverse normal matrix)``, or None when it is singular. A
+    design of one or three columns (the ground check's) makes LAPACK's general solvers cost
+    more in their call than in their arithmetic; a one-column design is solved in scalars."""
+    Xw = X * w[:, None]
+    N = X.T @ Xw
+    if prior is not None:
+        N = N + np.diag(prior)
+    rhs = Xw.T @ y
+    if N.shape == (1, 1):
+        if not N[0, 0] > 0.0:
+            return None
+        C = np.array([[1.0 / N[0, 0]]])
+    else:
+        try:
+            C = np.linalg.inv(N)
+        except np.linalg.LinAlgError:
+            return None
+    return C @ rhs, C
+
+
 def _wchi2(X, y, var, m) -> float:
     """Weighted chi-square of the least-squares fit of ``X b = y`` on the rows ``m``."""
-    w = np.sqrt(1.0 / var[m])
-    b = np.linalg.lstsq(X[m] * w[:, None], y[m] * w, rcond=None)[0]
-    e = (y[m] - X[m] @ b) * w
-    return float(e @ e)
+    w = 1.0 / var[m]
+    sol = _wls(X[m], w, y[m])
+    if sol is None:                                            # a degenerate design: lstsq's minimum norm
+        b = np.linalg.lstsq(X[m] * np.sqrt(w)[:, None], y[m] * np.sqrt(w), rcond=None)[0]
+    else:
+        b = sol[0]
+    e = y[m] - X[m] @ b
+    return float(e @ (w * e))
 
 
 def _chi2_drop(X, y, var, keep) -> float:
@@ -414,14 +440,10 @@ def _leave_one_out(X, inl, member, cost, y, var, i, need, prior, x):
     keep = inl[best].copy()
     if i is not None:
         keep[i] = False
-    w = 1.0 / var[keep]
-    Xk = X[keep]
-    N = Xk.T @ (Xk * w[:, None]) + np.diag(prior)
-    try:
-        C = np.linalg.inv(N)
-    except np.linalg.LinAlgError:
+    sol = _wls(X[keep], 1.0 / var[keep], y[keep], prior)
+    if sol is None:
         return None
-    b = C @ (Xk.T @ (w * y[keep]))
+    b, C = sol
     return float(x @ b), float(x @ C @ x), keep
 
 
