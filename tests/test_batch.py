@@ -353,10 +353,35 @@ def test_resume_after_sigkill_gives_the_uninterrupted_rows(pairs, serial, tmp_pa
     proc.communicate()
     n_before = len(list(out.glob("part-*.parquet")))
     assert 3 <= n_before < len(names) // 2, "the run was not killed mid-way"
+    # what a kill during a part's write leaves: a hidden temporary file (planted, as the kill
+    # above may or may not have caught one), and one named as before 0.2.0 (".parquet" suffix)
+    (out / ".part-000009-0a1b.k2j3.tmp").write_bytes(b"PAR1 half a part")
+    (out / ".part-000010-0c1d.x7y8.parquet").write_bytes(b"PAR1 half a part")
     r = subprocess.run(_cmd(d, *args, "--resume"), env=_env(), capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert f"{n_before} part files kept from before" in r.stdout
     assert_same_rows(serial, out)
+    assert sorted(p.name for p in out.iterdir()) == sorted(p.name for p in out.glob("part-*.parquet"))
+
+
+def test_a_parts_temporary_file_is_no_parquet_to_a_glob(tmp_path, monkeypatch):
+    """A part being written is a hidden ``.tmp`` file: a reader's ``*.parquet`` glob (DuckDB's
+    matches hidden files) never sees a half-written part of a run killed mid-write."""
+    import pyarrow.parquet as pq
+
+    from stereoloc.io.trunks_parquet import write_part
+
+    seen = []
+    real = pq.write_table
+
+    def spy(table, where, *a, **k):
+        seen.append(Path(where).name)
+        return real(table, where, *a, **k)
+
+    monkeypatch.setattr(pq, "write_table", spy)
+    write_part(tmp_path, 3, "ab12", [])
+    assert len(seen) == 1 and seen[0].startswith(".part-000003-ab12.") and seen[0].endswith(".tmp")
+    assert [p.name for p in tmp_path.iterdir()] == ["part-000003-ab12.parquet"]
 
 
 # -- a real dask.distributed cluster on 127.0.0.1 -----------------------------------------------------------

@@ -231,12 +231,14 @@ def _output_plan(args):
 def _parts_to_do(args, chunks):
     """The chunks still to compute in the dataset folder, and the failures its parts recorded."""
     from ..errors import FileFormatError, ValidationError
-    from ..io.trunks_parquet import list_parts, part_failures, part_name
+    from ..io.trunks_parquet import list_parts, part_failures, part_name, remove_stale_temps
 
     have = list_parts(args.output)
     if have and not args.resume:
         raise ValidationError(f"{args.output} already holds {len(have)} part files: give --resume "
                               "to finish that run, or a new folder", field="--resume")
+    if args.resume:
+        remove_stale_temps(args.output)                      # the killed run's parts in flight
     wanted = {part_name(c.index, c.key): c for c in chunks}
     alien = sorted(set(have) - set(wanted))
     if alien:

@@ -18,18 +18,24 @@ __all__ = ["atomic_path", "make_dirs", "write_text_atomic", "write_bytes_atomic"
 
 
 @contextlib.contextmanager
-def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary path next to ``path`` (same suffix); rename it onto ``path`` when the
-    block succeeds, remove it when it raises. Use it for writers that want a file name
+def atomic_path(path: str | os.PathLike, *, tmp_suffix: str | None = None) -> Iterator[Path]:
+    """Yield a temporary path next to ``path``; rename it onto ``path`` when the block
+    succeeds, remove it when it raises. Use it for writers that want a file name
     (``cv2.imwrite``, ``np.save``, ``savefig``)::
 
         with atomic_path("out.png") as tmp:
             cv2.imwrite(str(tmp), image)
+
+    The temporary file is hidden (``.<stem>.<random><suffix>``) and keeps ``path``'s suffix,
+    which writers that choose the format by it need; ``tmp_suffix`` replaces it where that is
+    not needed and a file a killed process leaves behind must not match the outputs' glob
+    (``*.parquet`` in DuckDB matches hidden files too).
     """
     path = Path(path)
+    suffix = tmp_suffix if tmp_suffix is not None else (path.suffix or ".tmp")
     try:
         make_dirs(path.parent)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix or ".tmp", dir=path.parent)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=suffix, dir=path.parent)
         os.close(fd)
     except OSError as e:
         raise OutputError(f"cannot write here ({os_error_text(e)})", source=path) from None

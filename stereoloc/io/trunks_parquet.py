@@ -27,13 +27,14 @@ from ..fixes import FIELDS, TrunkFix
 from .atomic import atomic_path
 
 __all__ = ["write_trunks_parquet", "read_parquet_columns", "write_part", "part_name", "list_parts",
-           "part_failures", "is_parquet_path", "PART_GLOB"]
+           "part_failures", "remove_stale_temps", "is_parquet_path", "PART_GLOB"]
 
 _TEXT = ("image", "status", "flags")
 _INT = ("det_id",)
 _META_KEY = b"stereoloc.part"
 PART_GLOB = "part-*.parquet"
 _PART_RE = re.compile(r"^part-(\d{6,})-([0-9a-f]+)\.parquet$")
+_TEMP_RE = re.compile(r"^\.part-\d{6,}-[0-9a-f]+\.[^/]*(\.tmp|\.parquet)$")
 
 
 def _schema():
@@ -73,12 +74,13 @@ def is_parquet_path(path: str | os.PathLike) -> bool:
 
 def write_trunks_parquet(path: str | os.PathLike, fixes: Sequence[TrunkFix],
                          meta: dict | None = None) -> Path:
-    """Write ``fixes`` as one Parquet file, atomically."""
+    """Write ``fixes`` as one Parquet file, atomically (the temporary file ends in ``.tmp``, so
+    what a killed run leaves behind is no ``*.parquet`` to a reader's glob)."""
     import pyarrow.parquet as pq
 
     p = Path(path)
     table = _table(list(fixes), meta)
-    with atomic_path(p) as tmp:
+    with atomic_path(p, tmp_suffix=".tmp") as tmp:
         pq.write_table(table, str(tmp))
     return p
 
@@ -105,6 +107,18 @@ def list_parts(folder: str | os.PathLike) -> dict[str, Path]:
     if not p.is_dir():
         return {}
     return {f.name: f for f in sorted(p.glob(PART_GLOB)) if _PART_RE.match(f.name)}
+
+
+def remove_stale_temps(folder: str | os.PathLike) -> list[Path]:
+    """Remove the temporary part files a killed run left in ``folder`` (``.part-<index>-<key>.*``,
+    hidden; only ever renamed into place when complete); returns what was removed."""
+    p = Path(folder)
+    gone = []
+    for f in sorted(p.glob(".part-*")) if p.is_dir() else ():
+        if _TEMP_RE.match(f.name) and f.is_file():
+            f.unlink()
+            gone.append(f)
+    return gone
 
 
 def part_failures(path: str | os.PathLike) -> list[tuple[str, str]]:
