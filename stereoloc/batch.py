@@ -10,7 +10,8 @@ A *job* is a picklable callable ``job(chunk) -> result`` (a module-level class i
 Dask worker imports it by name). :func:`run_chunks` calls it:
 
 - ``workers == 1`` and no scheduler: in this process, one chunk after another (one core);
-- ``workers > 1``: a :class:`concurrent.futures.ProcessPoolExecutor` of ``workers`` processes;
+- ``workers > 1``: a :class:`concurrent.futures.ProcessPoolExecutor` of ``workers`` processes
+  (a worker that dies breaks the pool: a new one computes the chunks not yet done);
 - ``scheduler="tcp://host:8786"``: :meth:`distributed.Client.map` on an existing cluster, with
   ``retries`` (a task whose worker dies is recomputed elsewhere by the scheduler; one that raises
   is retried ``retries`` times).
@@ -28,7 +29,7 @@ import os
 from dataclasses import dataclass
 from typing import Callable, Iterator, Sequence
 
-from .errors import ValidationError
+from .errors import ValidationError, WorkerError
 
 __all__ = ["Chunk", "make_chunks", "default_workers", "compute_threads", "set_compute_threads",
            "run_chunks", "DEFAULT_CHUNK_SIZE"]
@@ -124,7 +125,9 @@ def run_chunks(job: Callable, chunks: Sequence[Chunk], *, workers: int | None = 
     scheduler : str, optional
         Address of a running ``dask.distributed`` scheduler (``tcp://10.0.0.5:8786``).
     retries : int
-        Dask retries of a task that raised (a dead worker's tasks are recomputed anyway).
+        Dask retries of a task that raised (a dead worker's tasks are recomputed anyway); on the
+        local pool, how many times a pool broken by a dead worker is replaced (then
+        :class:`~stereoloc.errors.WorkerError`).
     on_done : callable, optional
         Called with each chunk as it completes (a progress bar).
 
@@ -145,10 +148,38 @@ def run_chunks(job: Callable, chunks: Sequence[Chunk], *, workers: int | None = 
                 on_done(c)
             yield c, r
     else:
-        yield from _run_pool(job, chunks, workers, on_done)
+        yield from _run_pool(job, chunks, workers, on_done, retries)
 
 
-def _run_pool(job, chunks, workers, on_done):
+def _run_pool(job, chunks, workers, on_done, retries):
+    """The chunks on a local process pool. A worker process that dies (killed for memory, a
+    crash in native code) breaks the whole pool: a new pool then computes the chunks not yet
+    done, at most ``retries`` times; results already yielded are never recomputed."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    todo = list(chunks)
+    for attempt in range(retries + 1):
+        done = set()
+        try:
+            for c, r in _pool_pass(job, todo, workers):
+                done.add(c.index)
+                if on_done is not None:
+                    on_done(c)
+                yield c, r
+            return
+        except BrokenProcessPool:
+            todo = [c for c in todo if c.index not in done]
+    raise WorkerError(f"a worker process died {retries + 1} times, the last time with {len(todo)} "
+                      f"chunks of {len(chunks)} left (first: items {_first_item(todo[0])}); "
+                      "out of memory? try fewer --workers", field="workers")
+
+
+def _first_item(chunk) -> str:
+    item = chunk.items[0] if chunk.items else "?"
+    return str(item[0] if isinstance(item, tuple) and item else item)
+
+
+def _pool_pass(job, chunks, workers):
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
@@ -161,11 +192,7 @@ def _run_pool(job, chunks, workers, on_done):
         futures = {pool.submit(job, c): c for c in chunks}
         try:
             for fut in as_completed(futures):
-                c = futures[fut]
-                r = fut.result()
-                if on_done is not None:
-                    on_done(c)
-                yield c, r
+                yield futures[fut], fut.result()
         finally:
             for fut in futures:
                 fut.cancel()

@@ -17,6 +17,7 @@ __all__ = [
     "DetectorError",
     "LocalisationError",
     "OutputError",
+    "WorkerError",
     "os_error_text",
 ]
 
@@ -76,6 +77,10 @@ class LocalisationError(StereolocError):
 
 class OutputError(StereolocError):
     """An output cannot be written (permission denied, disk full, a file where a folder should be)."""
+
+
+class WorkerError(StereolocError):
+    """A batch's worker processes kept dying (out of memory, a crash in native code)."""
 
 
 def os_error_text(e: OSError) -> str:

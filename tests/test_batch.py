@@ -124,6 +124,34 @@ def test_make_chunks_rejects(kw, field):
     assert e.value.field == field
 
 
+def test_a_dead_local_worker_costs_only_a_new_pool(tmp_path):
+    """A worker process killed mid-chunk breaks the process pool; the chunks not yet done are
+    computed by a new pool, each result delivered once, equal to a one-process run."""
+    from batchjobs import DieOn, Square
+
+    from stereoloc.batch import make_chunks, run_chunks
+
+    chunks = make_chunks(list(range(24)), [f"p{i}" for i in range(24)], 3)
+    want = {c.index: r for c, r in run_chunks(Square(), chunks, workers=1)}
+    got = [(c.index, r) for c, r in run_chunks(DieOn(2, str(tmp_path / "died")), chunks, workers=2)]
+    assert (tmp_path / "died").exists(), "the worker was not killed"
+    assert sorted(i for i, _ in got) == sorted(want)
+    assert dict(got) == want
+
+
+def test_workers_that_keep_dying_end_in_one_line_error():
+    from batchjobs import DieOn
+
+    from stereoloc.batch import make_chunks, run_chunks
+    from stereoloc.errors import WorkerError
+
+    chunks = make_chunks(list(range(8)), [f"p{i}" for i in range(8)], 2)
+    with pytest.raises(WorkerError) as e:
+        list(run_chunks(DieOn(1), chunks, workers=2, retries=1))
+    msg = str(e.value)
+    assert "died 2 times" in msg and "\n" not in msg and "--workers" in msg
+
+
 def test_run_chunks_rejects_bad_workers():
     from stereoloc.batch import make_chunks, run_chunks
     from stereoloc.errors import ValidationError
