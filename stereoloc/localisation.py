@@ -59,7 +59,7 @@ from .frames import axis_from_contact
 from .ground import GroundModel, ground_for_pair, ground_from_mount, ground_ray_check
 from .rectification import Rectification, rectify
 from .rig import Mount, StereoRig
-from .trunk_geometry import (TrunkGeometry, band_grid, box_outline_px, front_disparity,
+from .trunk_geometry import (TrunkGeometry, band_grid, box_outline_px, edge_base_px, front_disparity,
                              trunk_geometry, trunk_slopes)
 
 __all__ = ["TrunkFix", "LocateOptions", "METHODS", "DEFAULT_METHOD", "STATUSES", "FIELDS",
@@ -100,7 +100,8 @@ def _boxes(rect, ground, dets, pair_flags, opts) -> list[_Box]:
         u, v = box.bottom_mid_px
         checked.append((k, box, u, v, tuple(pair_flags) + (("truncated",) if truncated else ())))
     if checked:
-        outlines = [box_outline_px(u, box) for _, box, u, _, _ in checked]
+        cam, pitch = rect.rig.left, (ground.pitch_deg if ground is not None else 0.0)
+        outlines = [box_outline_px(u, box, edge_base_px(cam, box, u, pitch)) for _, box, u, _, _ in checked]
         mapped = rect.rect_from_original_left(np.concatenate(outlines))
         k0 = 0
         for (k, box, u, v, flags), o in zip(checked, outlines):
@@ -188,7 +189,7 @@ def locate_pair(rig: StereoRig, left: np.ndarray, right: np.ndarray, detections,
         m = matches[b.det_id]
         if math.isfinite(m.disparity_px):
             fronts[b.det_id] = ((m.disparity_px, _NAN) if naive
-                                else front_disparity(rect, b.geom, m.disparity_px, opts.central_frac))
+                                else front_disparity(rect, b.geom, m.disparity_px, opts.central_frac, g))
     sigmas = {k: (m.sigma_px, False) for k, m in matches.items()}
     rays = {}                    # det_id -> (d_ray, sigma_ray): the ground ray's own estimate
     if not naive and g is not None and opts.ground_check:
@@ -309,7 +310,7 @@ def _fixes(rect, g, boxes, matches, fronts, sigmas, rays, naive, opts, image_nam
             why = flags + ([m.reason] if m.reason else [])
             if ray is not None:
                 todo.append((k, b, base, why + ["ground_ray"], ray[0],
-                             front_disparity(rect, b.geom, ray[0], opts.central_frac)[1], ray[1]))
+                             front_disparity(rect, b.geom, ray[0], opts.central_frac, g)[1], ray[1]))
             else:
                 out[k] = TrunkFix(**base, status="no_depth", flags=";".join(why))
             continue

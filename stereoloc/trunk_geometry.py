@@ -15,7 +15,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-__all__ = ["TrunkGeometry", "trunk_geometry", "box_outline_px", "trunk_slopes", "band_grid",
+__all__ = ["TrunkGeometry", "trunk_geometry", "box_outline_px", "edge_base_px", "trunk_slopes", "band_grid",
            "front_disparity", "N_EDGE"]
 
 _NAN = float("nan")
@@ -83,14 +83,49 @@ def trunk_slopes(rect, ground, uc_px: float, vc_px: float, d_px: float):
     return (ul1 - ul0) / dv, ((ul1 - ur1) - (ul0 - ur0)) / dv
 
 
-def box_outline_px(u_px: float, box) -> np.ndarray:
+def box_outline_px(u_px: float, box, base_px: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
     """Original-image points (2 + 2 * N_EDGE, 2) of a box: bottom-mid (column ``u_px``), top-mid,
-    the two sides (at the pixel edges, so the silhouette's outer boundary)."""
-    ys = box.ymin + (box.ymax - box.ymin) * _EDGE_FRACS
+    the two sides (at the pixel edges, so the silhouette's outer boundary).
+
+    ``base_px``: how far above the box's bottom row each side's silhouette edge ends (left,
+    right; :func:`edge_base_px`); the side is sampled from the top down to there only, since
+    below it the silhouette is the narrower foot of the trunk, not its edge."""
+    h = box.ymax - box.ymin
+    bl, br = (min(max(float(b), 0.0), 0.5 * h) for b in base_px)
     return np.concatenate([
         [[u_px, box.ymax], [u_px, box.ymin]],
-        np.stack([np.full(N_EDGE, box.xmin - 0.5), ys], axis=1),
-        np.stack([np.full(N_EDGE, box.xmax + 0.5), ys], axis=1)])
+        np.stack([np.full(N_EDGE, box.xmin - 0.5), box.ymin + (h - bl) * _EDGE_FRACS], axis=1),
+        np.stack([np.full(N_EDGE, box.xmax + 0.5), box.ymin + (h - br) * _EDGE_FRACS], axis=1)])
+
+
+def edge_base_px(cam, box, u_px: float, pitch_deg: float = 0.0) -> tuple[float, float]:
+    """Rows (original image, px) between a trunk box's bottom (the front ground contact) and the
+    ground points of its two silhouette edges (left, right).
+
+    The edges are the trunk's tangent lines seen from the camera; they meet the ground at the
+    tangent points, which lie farther than the front contact: the nearer the image centre an
+    edge is, the farther (at a bearing θ, half-angle α: the contact's depth over the edge's is
+    ``(1 - sin α) cos θ / (cos α cos(θ ∓ α))``), so its end is higher in the image (5 px for the
+    inner edge of a trunk at 3.5 m and 25° at 640x360, 1.8 px for the outer one). A box side
+    sampled down to the box's bottom row there lies inside the edge's extension: taking it as
+    the edge made a near trunk 0.4-0.6 px too narrow on its inner side and moved its centre
+    outwards (bearings of trunks at 3-4.5 m 0.1 % too wide, which a drive turned into a 0.1 %
+    too long map). A pinhole approximation from ``cam``'s K (distortion changes it by a few
+    per cent of a few pixels); ``pitch_deg`` > 0 (looking down) raises the horizon."""
+    K = cam.K
+    fx, fy, cx, cy = float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2])
+    below = (box.ymax - cy) / fy + math.tan(math.radians(pitch_deg))   # depression of the contact
+    if not below > 0:
+        return 0.0, 0.0
+    th = math.atan((u_px - cx) / fx)
+    al = 0.5 * (box.xmax - box.xmin + 1) / fx * math.cos(th) ** 2
+    if not 0 < al < 0.5:
+        return 0.0, 0.0
+    out = []
+    for phi in (th - al, th + al):
+        ratio = (1 - math.sin(al)) * math.cos(th) / (math.cos(al) * math.cos(phi))
+        out.append(max(0.0, fy * below * (1.0 - ratio)))
+    return out[0], out[1]
 
 
 def _ground_disparity(rect, ground, uc_px, vc_px, min_distance_m, max_distance_m) -> float:
@@ -144,6 +179,16 @@ def trunk_geometry(rect, ground, outline_rect_px: np.ndarray, *, min_distance_m:
     er = float(np.min(R[:, 0] - slope_u * (R[:, 1] - vc)))
     if not er > el:
         return None
+    # each edge with its own image slope: vertical lines converge towards their vanishing point
+    # (a camera pitched 4 deg: the two edges of a near trunk differ by 0.004 px per row, 0.5 px
+    # over the box's height)
+    sl = trunk_slopes(rect, ground, el, vc, d_ground)
+    sr = trunk_slopes(rect, ground, er, vc, d_ground)
+    if sl is not None and sr is not None:
+        el = float(np.max(L[:, 0] - sl[0] * (L[:, 1] - vc)))
+        er = float(np.min(R[:, 0] - sr[0] * (R[:, 1] - vc)))
+        if not er > el:
+            return None
     a = 0.5 * (math.atan((el - rect.cx_px) / rect.fx_px) + math.atan((er - rect.cx_px) / rect.fx_px))
     return TrunkGeometry(rect.cx_px + rect.fx_px * math.tan(a), vc, el, er, vtop, slope_u, slope_d,
                          d_ground)
@@ -182,20 +227,46 @@ def front_offset(central_frac: float) -> float:
     return 1.0 - mean
 
 
-def front_disparity(rect, geom: TrunkGeometry, d_body_px: float, central_frac: float):
+def front_disparity(rect, geom: TrunkGeometry, d_body_px: float, central_frac: float, ground=None):
     """``(d_front_px, radius_m)``: the contact's front-surface disparity and the trunk radius,
     from the disparity ``d_body_px`` of the band (the central ``central_frac`` of the width):
-    radius from the silhouette width, then the band's mean depth -> front surface. NaN radius
-    (and ``d_body_px`` unchanged) when the depth is not finite."""
+    radius from the silhouette, then the band's mean depth -> front surface. NaN radius (and
+    ``d_body_px`` unchanged) when the depth is not finite.
+
+    The silhouette's edges are the tangent planes through the camera centre; a vertical
+    trunk's are vertical in G, so the half-angle α between them is half the difference of the
+    edge rays' azimuths in G (``ground``: a GroundModel; without one, in the rectified frame),
+    and ``sin α = r / ρ`` with ρ the horizontal distance from the camera to the axis, ``ρ - r``
+    that of the front contact: ``r = (ρ - r) sin α / (1 - sin α)``. (The on-axis form
+    ``tan α = w / 2 f`` of the silhouette width ``w`` overestimated an off-axis trunk's radius
+    by about 1 / cos of its bearing: measured +10 % at 3 m, 1.5 m to the side, which pushed the
+    axis 1 cm too far.)
+    """
     Zb = float(rect.depth_from_disparity(d_body_px))
+    if not math.isfinite(Zb):
+        return d_body_px, _NAN
+    fx, fy, cx, cy = rect.fx_px, rect.fy_px, rect.cx_px, rect.cy_px
+    yr = (geom.vc_px - cy) / fy
+    R = None
+    if ground is not None:
+        R = (ground.T_G_cam[:3, :3] @ rect.R1.T).tolist()
+
+    def horizontal(u):
+        """(x, z) in G (or the rectified frame) of the rectified ray through (u, vc) of depth 1."""
+        xr = (u - cx) / fx
+        if R is None:
+            return xr, 1.0
+        return (R[0][0] * xr + R[0][1] * yr + R[0][2], R[2][0] * xr + R[2][1] * yr + R[2][2])
+
+    xl, zl = horizontal(geom.ul_px)
+    xr_, zr = horizontal(geom.ur_px)
+    xc, zc = horizontal(geom.uc_px)
+    s = math.sin(0.5 * (math.atan2(xr_, zr) - math.atan2(xl, zl)))
+    rho_per_z = math.hypot(xc, zc)       # horizontal distance per metre of rectified depth on the contact ray
+    off = front_offset(central_frac)
+    Zf = Zb
     radius = _NAN
-    d = d_body_px
-    if np.isfinite(Zb):
-        w_px = geom.ur_px - geom.ul_px
-        s = math.sin(0.5 * math.atan(0.5 * w_px / rect.fx_px) * 2)
-        Zf = Zb
-        for _ in range(2):
-            radius = Zf * s / max(1e-9, 1 - s)
-            Zf = Zb - front_offset(central_frac) * radius
-        d = float(rect.disparity_from_depth(Zf))
-    return d, radius
+    for _ in range(2):
+        radius = Zf * rho_per_z * s / max(1e-9, 1 - s)
+        Zf = Zb - off * radius / rho_per_z
+    return float(rect.disparity_from_depth(Zf)), radius
