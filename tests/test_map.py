@@ -144,6 +144,24 @@ def test_with_scale_uncertainty_adds_the_scaled_map_covariance():
     assert with_scale_uncertainty(est, 0.0) is est
 
 
+def test_range_scale_sigma_adds_the_rig_calibration_to_the_locate_term():
+    import dataclasses
+
+    from stereoloc.mapping import LOCATE_SCALE_SIGMA, range_scale_sigma
+    from stereoloc.rig import CalibrationQuality
+    from stereoloc.sim import example_rig
+
+    rig = example_rig()
+    assert range_scale_sigma() == range_scale_sigma(rig) == pytest.approx(LOCATE_SCALE_SIGMA)
+    assert MapOptions().graph.range_scale_sigma == pytest.approx(LOCATE_SCALE_SIGMA)
+    q = CalibrationQuality(param_std={"fx_left": 0.002 * rig.left.fx_px, "baseline_m": 0.001 * rig.baseline_m,
+                                      "cx_left": 1.0})
+    calibrated = dataclasses.replace(rig, quality=q)
+    # Z = f B / d: the focal length's and the baseline's relative σ, the same in every pair
+    assert range_scale_sigma(calibrated) == pytest.approx(math.sqrt(LOCATE_SCALE_SIGMA ** 2 + 0.002 ** 2 + 0.001 ** 2))
+    assert range_scale_sigma(calibrated, locate_sigma=0.0) == pytest.approx(math.hypot(0.002, 0.001))
+
+
 def test_graph_options_reject_a_negative_scale_sigma():
     from stereoloc.errors import ValidationError
 

@@ -360,13 +360,14 @@ def _build_and_write(args, rig, names, fixes_per_pair, pairs, odometry, origin) 
     from ..io import mapfiles as mf
     import dataclasses
 
-    from ..mapping import MapOptions, build_map
+    from ..mapping import MapOptions, build_map, range_scale_sigma
     from ..plots.map import map_figure
 
     opts = MapOptions(method=args.solver)
+    # the rig file's calibration σ (focal length, baseline) is part of the drive's scale σ
     opts = dataclasses.replace(opts, graph=dataclasses.replace(
         opts.graph, odometry_sigma_m=args.odometry_sigma_m, odometry_sigma_rel=args.odometry_sigma_rel,
-        odometry_sigma_deg=args.odometry_sigma_deg))
+        odometry_sigma_deg=args.odometry_sigma_deg, range_scale_sigma=range_scale_sigma(rig)))
     tmap = build_map(pairs, odometry=odometry, options=opts, names=names)
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)

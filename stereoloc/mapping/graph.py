@@ -16,13 +16,14 @@ Factors, one small named kind each:
   (the tracker's motion, σ ``weak_sigma_*``) that only keeps a pair seeing fewer than two trees
   determined.
 
-Not in the graph: a range SCALE error common to every observation of the drive (measured on
-simulated drives as the map's error growing in proportion to the distance from M's origin:
-+0.11 % over a 65 m drive; +0.03 to +0.21 % on seven tuning drives, 0.11 % RMS once each
-drive's own random part is taken out). With the bearings unaffected it scales the whole map about M's
-origin, so the trunks alone cannot observe it and no factor could estimate it; its σ
-(``range_scale_sigma``) travels in :class:`MapProblem` and
-:func:`stereoloc.mapping.solve.with_scale_uncertainty` adds it to the marginals.
+Not in the graph: a SCALE error common to the whole drive (the map's error growing in proportion
+to the distance from M's origin). It scales the whole map about M's origin, so the trunks alone
+cannot observe it and no factor could estimate it; its σ (``range_scale_sigma``, from
+:func:`range_scale_sigma`) travels in :class:`MapProblem` and
+:func:`stereoloc.mapping.solve.with_scale_uncertainty` adds it to the marginals. It has two
+parts: the rig's calibration (``Z = f B / d`` scales with the focal length and the baseline, whose
+σ a calibrated rig file carries) and what locate's fixes of near trunks share from pair to pair,
+measured on simulated drives with the true rig (:data:`LOCATE_SCALE_SIGMA`).
 """
 from __future__ import annotations
 
@@ -38,7 +39,36 @@ from ..errors import ValidationError
 #: conditioned for the Cholesky factorisation (1e-6 made iSAM2 report an indeterminate system)
 PRIOR_SIGMA = 1e-4
 
-__all__ = ["PRIOR_SIGMA", "GraphOptions", "MapProblem", "build_graph", "pose2_from_pose", "pose_from_pose2"]
+#: Relative σ of the drive scale that locate's fixes carry with an exact rig: the
+#: method-of-moments estimate (each drive's fitted scale squared, minus its variance) over 8
+#: tuning drives (640x360, 20 pairs, exact boxes, seeds 1-3 of both drives, 13, 14), whose
+#: scales were -0.17 to +0.04 % (mean -0.08 %) after the silhouette fixes of 0.2.0 (+0.10 % mean
+#: before, when near trunks' bearings were 0.1 % too wide). What is left is several near-range
+#: effects of either sign (stakes hiding a trunk's outer edge, a few mm of contact range), not one
+#: bias that a correction could remove.
+LOCATE_SCALE_SIGMA = 0.0009
+
+__all__ = ["PRIOR_SIGMA", "LOCATE_SCALE_SIGMA", "GraphOptions", "MapProblem", "build_graph", "pose2_from_pose",
+           "pose_from_pose2", "range_scale_sigma"]
+
+
+def range_scale_sigma(rig=None, *, locate_sigma: float = LOCATE_SCALE_SIGMA) -> float:
+    """Relative σ of the drive's common scale error: the rig's calibration part and locate's.
+
+    The rig's part is ``hypot(σ_fx / fx, σ_B / B)`` of the left focal length and the baseline
+    from ``rig.quality.param_std`` (keys ``fx_left``, ``baseline_m``; a rig without a quality
+    block, such as the simulator's true rig, contributes 0): every depth ``Z = f B / d`` scales
+    with both, the same in every pair of the drive. ``locate_sigma``: locate's own part.
+    """
+    parts = [float(locate_sigma)]
+    q = getattr(rig, "quality", None) if rig is not None else None
+    std = dict(q.param_std) if q is not None and q.param_std else {}
+    for key, value in (("fx_left", rig.left.fx_px if rig is not None else None),
+                       ("baseline_m", rig.baseline_m if rig is not None else None)):
+        s = std.get(key)
+        if s is not None and value and math.isfinite(float(s)) and float(s) >= 0:
+            parts.append(float(s) / float(value))
+    return float(math.sqrt(sum(p * p for p in parts)))
 
 
 @dataclass(frozen=True)

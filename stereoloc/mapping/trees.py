@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..tracking import TrackOptions, Tracks, track
-from .graph import GraphOptions, build_graph
+from .graph import GraphOptions, build_graph, range_scale_sigma
 from .rows import RowsResult, fit_rows, inventory
 from .solve import read_estimate, solve, with_scale_uncertainty
 
@@ -25,10 +25,13 @@ __all__ = ["MapOptions", "MapTree", "MapPose", "TreeMap", "build_map", "fuse_dia
 
 @dataclass(frozen=True)
 class MapOptions:
-    """Tuning of :func:`build_map`; ``method`` is ``isam2`` (default) or ``lm``."""
+    """Tuning of :func:`build_map`; ``method`` is ``isam2`` (default) or ``lm``. The default
+    ``graph.range_scale_sigma`` is :func:`~stereoloc.mapping.graph.range_scale_sigma` of a rig
+    without a calibration block (locate's part only): pass the rig's for a calibrated rig."""
 
     track: TrackOptions = field(default_factory=TrackOptions)
-    graph: GraphOptions = field(default_factory=lambda: GraphOptions(obs_correlation=0.15, range_scale_sigma=0.001))
+    graph: GraphOptions = field(default_factory=lambda: GraphOptions(obs_correlation=0.15,
+                                                                     range_scale_sigma=range_scale_sigma()))
     method: str = "isam2"
     min_pairs: int = 2
     merge_max_m: float = 1.0
