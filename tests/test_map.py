@@ -238,16 +238,18 @@ def _drive(name: str, seed: int, n: int = 20, size=(640, 360)):
 
 
 # seeds 1-3 were tuned on and 11, 12 used to diagnose (the "far" status came from 12): judged on 13, 14
-# by the first author; 14 was then a tuning seed of the range scale σ (docs/mapping.md: judge seeds 61-68)
+# by the first author; 14 was then a tuning seed of the range scale σ (docs/mapping.md: judge seeds
+# 61-68; 70-75 after the silhouette fixes)
 DRIVE_CASES = [("level", 13), ("pitched-low-light", 14)]
 # Two targets of issue 15 that are NOT met (the issue stays open), kept as strict expected
 # failures with what was measured, so that a fix shows up as an XPASS that must be acted on:
 _RMS_NOT_MET = pytest.mark.xfail(strict=True, reason=(
-    "issue 15 open: RMS 6.6 cm > 3 cm on this 640x360 drive; its worst trees are seen only at "
-    "8-12 m (range sigma 8-25 cm at this size) and stay within their sigma"))
+    "issue 15 open: RMS 3.55 cm > 3 cm on this 640x360 drive (3.38 before the silhouette fixes); one "
+    "tree seen only at 8.4-12 m is 12 cm off (1.9 sigma): a stereo fix at 11.3 m 35 cm off with a "
+    "range sigma of 8 cm pulls it; without that tree the RMS is 1.6 cm"))
 _SIGMA_NOT_MET = pytest.mark.xfail(strict=True, reason=(
-    "issue 15 open: RMS err/sigma 0.676 < 0.7 on this short drive with the drive-wide range scale "
-    "term (sigma_s 0.10 %) that keeps long drives honest (2.42 -> 1.01 at 65 m); 0.73 without it"))
+    "issue 15 open: RMS err/sigma 0.647 < 0.7 on this short drive with the drive-wide scale term "
+    "(sigma_s 0.09 %, locate's measured part) that keeps long drives honest; 0.693 without it"))
 ACCURACY_CASES = [("level", 13), pytest.param("pitched-low-light", 14, marks=_RMS_NOT_MET)]
 SIGMA_CASES = [pytest.param("level", 13, marks=_SIGMA_NOT_MET), ("pitched-low-light", 14)]
 
