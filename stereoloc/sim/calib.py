@@ -8,7 +8,8 @@ printed pattern, sampled with trilinear mip-mapping. A printed white margin surr
 pattern; behind the board are a textured floor and wall.
 
 A :class:`CalibLook` sets what differs between cameras, prints and renderers: the print's
-contrast, a gloss highlight on the board, defocus and motion blur, noise, JPEG, vignetting, the
+contrast, a gloss highlight on the board, a bow of the board (the print wrapped round a
+cylinder, as a print glued to card bends), defocus and motion blur, noise, JPEG, vignetting, the
 gain mismatch between the two cameras and the tone curve; :func:`random_look` draws one, and
 :func:`random_lens_rig` gives a rig a random (also stronger) lens distortion. Corner-refinement
 accuracy is measured over such looks, not on one.
@@ -25,11 +26,12 @@ from ..errors import ValidationError
 from ..frames import T_from_Rt, rot_x, rot_y, rot_z, transform_points
 from ..rig import StereoRig
 from . import render as rd
+from .raycast import bent_from_print
 from .scenes import CameraPose
 from .textures import noise_tables
 
 __all__ = ["CalibView", "CalibLook", "calibration_views", "random_look", "random_lens_rig", "board_margin_m",
-           "CAMERA_HEIGHT_M"]
+           "board_bend", "board_points", "CAMERA_HEIGHT_M", "MAX_BOW_MM"]
 
 #: height of the rig above the floor in calibration scenes (the floor is part of the background)
 CAMERA_HEIGHT_M = 1.3
@@ -41,6 +43,11 @@ CHARUCO_PX_PER_SQUARE = 96
 BOARD_DISTANCE_M = (0.2, 8.0)
 #: the pattern must stay this far inside both images (pixels) for full views
 FULL_VIEW_MARGIN_PX = 6.0
+#: :func:`random_look` bows the board in this fraction of the looks, by up to MAX_BOW_MM
+BOW_FRACTION = 0.5
+MAX_BOW_MM = 3.0
+#: a bow deeper than this fraction of the board's half-diagonal is not "slightly non-flat"
+BOW_LIMIT = 0.1
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,7 +58,10 @@ class CalibView:
     corners_left, corners_right : (N, 2) float, TRUE projections of ``board.object_points()``
         in pixel-centre coordinates of the original images; NaN where out of frame
     ids : (N,) int, corner ids (chessboard: row-major index; ChArUco: charuco corner id)
-    T_left_board : (4, 4) board frame -> left camera frame
+    T_left_board : (4, 4) board frame -> left camera frame (a bowed board's frame is that of
+        the flat board touching it along its bend line, see :func:`board_points`)
+    points_board : (N, 3) the corners in the board frame, whose projections the corners are:
+        ``board.object_points()`` of a flat board, off the plane z = 0 on a bowed one
     """
 
     left: np.ndarray | None
@@ -61,6 +71,7 @@ class CalibView:
     ids: np.ndarray
     T_left_board: np.ndarray
     light_scale: float = 1.0
+    points_board: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -79,6 +90,13 @@ class CalibLook:
     gain_right : right camera gain relative to the left (gain mismatch)
     gamma : the tone curve's gamma (both cameras)
     distance_m : (near, far) board distance range, or None for "fills 30-75 % of the width"
+    bow_mm : the board's bow: the print is wrapped round a cylinder whose axis lies in the board
+        through the centre of its corners, and ``bow_mm`` is how far the corner farthest from
+        that line lies off the plane touching the board along it, mm (the sag over the corners,
+        which is what a calibration sees; the margin beyond them bends further); > 0: the edges
+        bend away from the camera (the printed face is convex), < 0: towards it; 0: flat
+    bow_axis_deg : direction of the bend's axis in the board plane, degrees from the board's x
+        axis (0: the board bends about a line along its x axis)
     """
 
     white: float = 0.82
@@ -92,16 +110,25 @@ class CalibLook:
     gain_right: float = 1.06
     gamma: float = 2.2
     distance_m: tuple[float, float] | None = None
+    bow_mm: float = 0.0
+    bow_axis_deg: float = 0.0
 
 
-def random_look(rng: np.random.Generator, *, distance_m: tuple[float, float] | None = None) -> CalibLook:
+def random_look(rng: np.random.Generator, *, distance_m: tuple[float, float] | None = None,
+                max_bow_mm: float = MAX_BOW_MM) -> CalibLook:
     """A random :class:`CalibLook` spanning what real calibration sets vary in.
 
     Ranges: print white 0.6-0.9 and black 0.03-0.2; gloss 0-1.5 in half of the looks; defocus
     sigma up to 0.4-1.6 px; motion up to 0-3 px in a third; noise x0.5-3; JPEG 70-95 in half;
-    vignetting 0.1-0.5 per camera; right gain 0.85-1.2; gamma 1.8-2.6.
+    vignetting 0.1-0.5 per camera; right gain 0.85-1.2; gamma 1.8-2.6; a bow of 0-``max_bow_mm``
+    (either way, any axis) in half of the looks.
+
+    The bow is drawn from a child stream (``rng.spawn(1)``), which leaves ``rng``'s own draws
+    alone: every other field, and whatever the caller draws from ``rng`` afterwards, are those
+    of the looks drawn before bows existed. ``max_bow_mm=0`` gives a flat board and does not
+    touch ``rng`` beyond the draws above.
     """
-    return CalibLook(
+    look = CalibLook(
         white=float(rng.uniform(0.6, 0.9)), black=float(rng.uniform(0.03, 0.2)),
         gloss=float(rng.uniform(0.0, 1.5)) if rng.uniform() < 0.5 else 0.0,
         defocus_px=float(rng.uniform(0.4, 1.6)),
@@ -110,6 +137,12 @@ def random_look(rng: np.random.Generator, *, distance_m: tuple[float, float] | N
         jpeg_quality=int(rng.integers(70, 96)) if rng.uniform() < 0.5 else None,
         vignetting=(float(rng.uniform(0.1, 0.5)), float(rng.uniform(0.1, 0.5))),
         gain_right=float(rng.uniform(0.85, 1.2)), gamma=float(rng.uniform(1.8, 2.6)), distance_m=distance_m)
+    if max_bow_mm > 0:
+        brng = rng.spawn(1)[0]
+        if brng.uniform() < BOW_FRACTION:
+            bow = float(brng.uniform(0.0, max_bow_mm)) * float(brng.choice((-1.0, 1.0)))
+            look = replace(look, bow_mm=bow, bow_axis_deg=float(brng.uniform(0.0, 180.0)))
+    return look
 
 
 def _monotonic_over_image(cam, d) -> bool:
@@ -222,6 +255,43 @@ def _project(cam, T_cam_board, pts_board):
     inside = front & (uv[:, 0] >= -0.5) & (uv[:, 0] <= W - 0.5) & (uv[:, 1] >= -0.5) & (uv[:, 1] <= H - 0.5)
     uv[~inside] = np.nan
     return uv, p
+
+
+def board_bend(board: Board, look: CalibLook | None):
+    """The bend (kappa 1/m, axis angle rad, x_m, y_m) of the board's rectangle
+    (:func:`stereoloc.sim.raycast.bent_from_print`) for ``look.bow_mm``, or None for a flat board.
+
+    The bend line runs through the centre of the board's corners along ``look.bow_axis_deg``;
+    kappa is solved so that the corner farthest from it, at print distance s, lies ``bow_mm`` off
+    the plane: (1 - cos(kappa s)) / kappa = bow_mm.
+    """
+    if look is None or look.bow_mm == 0:
+        return None
+    xy = board.object_points()[:, :2]
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    ang = np.radians(look.bow_axis_deg)
+    p = np.array([-np.sin(ang), np.cos(ang)])
+    s = float(np.max(np.abs((xy - centre) @ p)))
+    d = abs(float(look.bow_mm)) * 1e-3
+    if not np.isfinite(d) or d > BOW_LIMIT * 0.5 * float(np.hypot(*(hi - lo))) or s <= 0:
+        raise ValidationError(f"must be within {BOW_LIMIT:g} x the half-diagonal of the board's corners, got "
+                              f"{look.bow_mm!r} mm", field="look.bow_mm")
+    kappa = 2.0 * d / (s * s)
+    for _ in range(4):              # Newton on (1 - cos(kappa s)) / kappa = d
+        f = (1.0 - np.cos(kappa * s)) - kappa * d
+        kappa -= f / (s * np.sin(kappa * s) - d)
+    return (float(np.copysign(kappa, look.bow_mm)), float(ang), float(centre[0]), float(centre[1]))
+
+
+def board_points(board: Board, look: CalibLook | None = None) -> np.ndarray:
+    """The board's corners (N, 3) in the board frame: ``board.object_points()`` on a flat board;
+    on a bowed one (``look.bow_mm``) where the bent print carries them. The board frame of a
+    bowed board is the flat board's, placed on the plane that touches the bent board along its
+    bend line; the print is not stretched, so squares keep their size along the surface."""
+    obj = board.object_points()
+    bend = board_bend(board, look)
+    return obj if bend is None else bent_from_print(obj[:, :2], bend)
 
 
 def _outline(board: Board, n=9):
@@ -340,14 +410,17 @@ def calibration_views(rig: StereoRig, board: Board, n_views: int, *, seed: int, 
     :func:`stereoloc.sim.render_pair`. ``look`` (see :class:`CalibLook`, :func:`random_look`):
     print, gloss, blur, noise, JPEG, vignetting, gain mismatch, tone curve and distance range;
     its per-view draws come from their own stream, so the poses are those of ``look=None``
-    unless ``look.distance_m`` is set.
+    unless ``look.distance_m`` is set. A bowed board (``look.bow_mm``) is placed as the flat one
+    would be (the same poses, so bowed and flat sets compare view by view); its true corners are
+    the bent board's (:func:`board_points`).
     """
     _check_args(rig, board, n_views, supersample)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xCA1B]))
     pose = CameraPose(height_m=CAMERA_HEIGHT_M)
     T_alley_left = pose.T_alley_cam()
     T_alley_right = T_alley_left @ rig.T_left_right
-    obj = board.object_points()
+    bend = board_bend(board, look)
+    obj = board_points(board, look)
     ids = np.arange(len(obj))
     tex = _board_texture(board, look or CalibLook())
     tables = noise_tables(int(rng.integers(0, 2**31 - 1)))
@@ -368,7 +441,7 @@ def calibration_views(rig: StereoRig, board: Board, n_views: int, *, seed: int, 
             wall_c = np.array([0.0, -CAMERA_HEIGHT_M, WALL_DISTANCE_M])
             items = [dict(geom=rd.GEOM_RECT, mat=rd.MAT_BOARD, c=T_alley_board[:3, 3], s=(0, 0, 0),
                           tint=(1.0, 1.0, 1.0), caster=False, R=T_alley_board[:3, :3], ext=_board_extent(board),
-                          tex=0),
+                          tex=0, bend=bend or (0.0, 0.0, 0.0, 0.0)),
                      dict(geom=rd.GEOM_RECT, mat=rd.MAT_WALL, c=wall_c, s=(0, 0, 0), tint=(0.9, 0.85, 0.75),
                           caster=False, R=wall_R, ext=(-30.0, 30.0, -5.0, CAMERA_HEIGHT_M), tex=-1)]
             prims = rd.Prims.build(items)
@@ -390,5 +463,5 @@ def calibration_views(rig: StereoRig, board: Board, n_views: int, *, seed: int, 
                                      jpeg_quality=None if look is None else look.jpeg_quality))
             left, right = out
         views.append(CalibView(left=left, right=right, corners_left=cl, corners_right=cr, ids=ids.copy(),
-                               T_left_board=T_left_board, light_scale=scale))
+                               T_left_board=T_left_board, light_scale=scale, points_board=obj.copy()))
     return views

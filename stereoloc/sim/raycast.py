@@ -5,7 +5,9 @@ through the camera model (``CameraModel.normalized_from_pixels``, OpenCV's itera
 undistortion, round trip < 1e-9 px; the rays are cached as float32 normalised coordinates,
 which still round-trip within 3e-5 px), then intersected analytically with the ground plane
 (y = 0 of the alley frame), vertical finite cylinders (trunks, stakes), axis-aligned
-ellipsoids (canopies, weeds, stones) and planar rectangles (calibration boards, walls).
+ellipsoids (canopies, weeds, stones) and planar rectangles (calibration boards, walls); a
+rectangle may be bent round a cylinder (a bowed calibration board, :func:`bent_from_print`),
+still intersected in closed form.
 Rays that hit nothing see the background at infinity (depth ``inf``).
 
 Speed comes from testing only candidate rays: each object's bounding box is projected
@@ -26,7 +28,8 @@ import numpy as np
 from ..errors import ValidationError
 
 __all__ = ["GEOM_CYL", "GEOM_ELL", "GEOM_RECT", "GEOM_TRUNK", "MAT_BARK", "MAT_WOOD", "MAT_LEAF", "MAT_WEED", "MAT_STONE",
-           "MAT_BOARD", "MAT_WALL", "GROUND", "Prims", "TraceStats", "trace", "pixel_grid", "normalised_grid"]
+           "MAT_BOARD", "MAT_WALL", "GROUND", "Prims", "TraceStats", "trace", "pixel_grid", "normalised_grid",
+           "bent_from_print", "print_from_bent", "bent_normals"]
 
 F32 = np.float32
 
@@ -110,7 +113,9 @@ class Prims:
     geom : (P,) GEOM_*;  mat : (P,) MAT_*;  c : (P, 3) centre (cylinder: axis on the ground);
     s : (P, 3) semi-axes (cylinder: (r, top_m, r)); tint : (P, 3); caster : (P,) bool.
     Rectangles: ``R`` (P, 3, 3) board -> alley rotation, ``c`` the board origin, ``s`` =
-    (x0, x1, y0, y1) extents in board coordinates packed in ``ext`` (P, 4).
+    (x0, x1, y0, y1) extents in board coordinates packed in ``ext`` (P, 4); ``bend`` (P, 4) or
+    None: (kappa 1/m, axis angle rad, x_m, y_m) of a rectangle bent round a cylinder
+    (:func:`bent_from_print`; kappa 0: flat, the plain rectangle).
     Trunks (GEOM_TRUNK): ``c`` the axis on the ground, ``s`` = (a, top, b) the semi-axes of the
     base section and the height, ``ext`` = (lean_x, lean_z, taper_per_m, angle_rad): the axis
     moves by (lean_x, lean_z) per metre of height, the semi-axes shrink by ``taper_per_m`` of
@@ -131,6 +136,11 @@ class Prims:
     # board textures: mat == MAT_BOARD prims index into this list via ``tex``
     tex: np.ndarray | None = None
     textures: tuple = ()
+    bend: np.ndarray | None = None
+
+    def bent(self, j: int) -> bool:
+        """True when primitive ``j`` is a rectangle bent round a cylinder."""
+        return self.bend is not None and self.bend[j, 0] != 0.0
 
     def __post_init__(self):
         P = len(self.geom)
@@ -154,6 +164,9 @@ class Prims:
             else:
                 x0, x1, y0, y1 = self.ext[i]
                 corners = np.array([[x0, y0, 0], [x1, y0, 0], [x0, y1, 0], [x1, y1, 0]], float)
+                if self.bent(i):
+                    # the sag grows with the distance from the bend line: largest at the corners
+                    corners = np.vstack([corners, bent_from_print(corners[:, :2], self.bend[i])])
                 w = corners @ self.R[i].T + c
                 lo[i], hi[i] = w.min(0) - 1e-6, w.max(0) + 1e-6
         self.lo, self.hi = lo, hi
@@ -163,18 +176,21 @@ class Prims:
 
     @staticmethod
     def build(items) -> "Prims":
-        """``items``: dicts with geom, mat, c, s, tint, caster and (rects) R, ext, tex."""
+        """``items``: dicts with geom, mat, c, s, tint, caster and (rects) R, ext, tex, bend."""
         P = len(items)
         R = np.zeros((P, 3, 3))
         ext = np.zeros((P, 4))
         tex = np.full(P, -1, int)
+        bend = np.zeros((P, 4))
         for i, it in enumerate(items):
             R[i] = it.get("R", np.eye(3))
             ext[i] = it.get("ext", (0, 0, 0, 0))
             tex[i] = it.get("tex", -1)
+            bend[i] = it.get("bend", (0, 0, 0, 0))
         arr = lambda k, dt=float, shape=(3,): np.array([it[k] for it in items], dt).reshape((P,) + shape)  # noqa: E731
         return Prims(geom=arr("geom", int, ()), mat=arr("mat", int, ()), c=arr("c"), s=arr("s"),
-                     tint=arr("tint"), caster=arr("caster", bool, ()), R=R, ext=ext, tex=tex)
+                     tint=arr("tint"), caster=arr("caster", bool, ()), R=R, ext=ext, tex=tex,
+                     bend=bend if np.any(bend[:, 0] != 0.0) else None)
 
 
 def _normalised_rects(prims: Prims, T_cam_alley: np.ndarray):
@@ -265,6 +281,77 @@ def _hit_rect(o, dx, dy, dz, c, R, ext):
     return np.where(ok, t, np.inf)
 
 
+# -- a rectangle bent round a cylinder (a bowed board) -----------------------------------------
+# In the rectangle's own frame (x, y in its plane, z its normal) the bend line passes through
+# (x_m, y_m) along the axis a = (cos, sin) of the angle; w is the distance across it (along
+# p = (-sin, cos)). The print is wrapped round a cylinder of curvature kappa touching the plane
+# z = 0 along that line, without stretching: the print point at distance s across the line
+# lands at w = sin(kappa s) / kappa, z = (1 - cos(kappa s)) / kappa (kappa > 0: the edges bend
+# towards +z). The surface is kappa (w^2 + z^2) - 2 z = 0.
+def _bend_axes(bend):
+    _, ang, x_m, y_m = bend
+    return np.array([np.cos(ang), np.sin(ang)]), np.array([-np.sin(ang), np.cos(ang)]), np.array([x_m, y_m])
+
+
+def bent_from_print(xy: np.ndarray, bend) -> np.ndarray:
+    """Points (N, 3) of the bent rectangle, in its frame, of print coordinates ``xy`` (N, 2) m;
+    ``bend`` = (kappa 1/m, axis angle rad, x_m, y_m), kappa != 0."""
+    kappa = float(bend[0])
+    a, p, m = _bend_axes(bend)
+    rel = np.asarray(xy, float) - m
+    v, s = rel @ a, rel @ p
+    half = 0.5 * kappa * s
+    w = np.sin(kappa * s) / kappa
+    z = 2.0 * np.sin(half) ** 2 / kappa            # (1 - cos) / kappa without the cancellation
+    return np.column_stack([m[0] + v * a[0] + w * p[0], m[1] + v * a[1] + w * p[1], z])
+
+
+def print_from_bent(P: np.ndarray, bend):
+    """Print coordinates (bx, by) m and the bend angle phi (rad) of points ``P`` (N, 3) on the
+    bent rectangle (its frame): the inverse of :func:`bent_from_print`."""
+    kappa = float(bend[0])
+    a, p, m = _bend_axes(bend)
+    rx, ry = P[..., 0] - m[0], P[..., 1] - m[1]
+    v, w = rx * a[0] + ry * a[1], rx * p[0] + ry * p[1]
+    phi = np.arctan2(kappa * w, 1.0 - kappa * P[..., 2])
+    s = phi / kappa
+    return m[0] + v * a[0] + s * p[0], m[1] + v * a[1] + s * p[1], phi
+
+
+def bent_normals(phi: np.ndarray, bend) -> np.ndarray:
+    """Unit normals (N, 3), rectangle frame, of the bent surface at bend angles ``phi`` (N,)
+    (+z at the bend line)."""
+    _, p, _ = _bend_axes(bend)
+    sp = np.sin(phi)
+    return np.column_stack([-sp * p[0], -sp * p[1], np.cos(phi)])
+
+
+def _hit_bent_rect(o, dx, dy, dz, c, R, ext, bend):
+    """Ray parameters of the hits with a bent rectangle: the root of the cylinder's quadratic
+    next to the plane's hit (the other one is a diameter, 2 / kappa, away), in closed form."""
+    kappa = float(bend[0])
+    a, p, m = _bend_axes(bend)
+    ob = R.T @ (o - c)
+    ox, oy, oz = ob[0] - m[0], ob[1] - m[1], ob[2]
+    # ray directions in the rectangle's frame
+    ex = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz
+    ey = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
+    ez = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
+    ow, ew = ox * p[0] + oy * p[1], ex * p[0] + ey * p[1]
+    qa = kappa * (ew * ew + ez * ez)
+    qb = 2.0 * kappa * (ow * ew + oz * ez) - 2.0 * ez
+    qc = kappa * (ow * ow + oz * oz) - 2.0 * oz
+    with np.errstate(divide="ignore", invalid="ignore"):
+        disc = qb * qb - 4.0 * qa * qc
+        q = -0.5 * (qb + np.copysign(np.sqrt(np.maximum(disc, 0.0)), qb))
+        t = qc / q                                  # the stable form of the near root
+        Pb = np.stack([ob[0] + t * ex, ob[1] + t * ey, oz + t * ez], axis=-1)
+        bx, by, _ = print_from_bent(Pb, bend)
+    ok = ((disc >= 0) & (t > 0) & (1.0 - kappa * Pb[..., 2] > 0) & (bx >= ext[0]) & (bx <= ext[1])
+          & (by >= ext[2]) & (by <= ext[3]))
+    return np.where(ok, t, np.inf)
+
+
 def _trunk_quadric(ox, oy, oz, dx, dy, dz, c, s, ext):
     """Coefficients of F(o + t d) = qa t^2 + qb t + qc for a GEOM_TRUNK (``ox..dz`` scalars or
     arrays), and the base semi-axis term a(t) = A0 + A1 t.
@@ -347,6 +434,8 @@ def _hit_prim(prims, j, o, dx, dy, dz):
         return _hit_trunk(o, dx, dy, dz, prims.c[j], prims.s[j], prims.ext[j])
     if g == GEOM_ELL:
         return _hit_ell(o, dx, dy, dz, prims.c[j], prims.s[j])
+    if prims.bent(j):
+        return _hit_bent_rect(o, dx, dy, dz, prims.c[j], prims.R[j], prims.ext[j], prims.bend[j])
     return _hit_rect(o, dx, dy, dz, prims.c[j], prims.R[j], prims.ext[j])
 
 

@@ -14,8 +14,8 @@ import numpy as np
 
 from . import textures as tx
 from .raycast import (GEOM_CYL, GEOM_ELL, GEOM_TRUNK, GROUND, MAT_BARK, MAT_BOARD, MAT_LEAF, MAT_STONE, MAT_WALL,
-                      MAT_WEED, MAT_WOOD, Prims, _shadow_cyl, _shadow_ell, _shadow_trunk,
-                      trunk_normals)
+                      MAT_WEED, MAT_WOOD, Prims, _shadow_cyl, _shadow_ell, _shadow_trunk, bent_normals,
+                      print_from_bent, trunk_normals)
 
 __all__ = ["LightPreset", "LIGHTS", "sun_direction", "shading_context", "shade"]
 
@@ -258,9 +258,29 @@ def _surface_normals(prims, j: np.ndarray, P: np.ndarray, D: np.ndarray) -> np.n
             nn[m] = trunk_normals(P[m], prims.c[jj], prims.s[jj], prims.ext[jj])
     else:
         nn = prims.R[j][:, :, 2].copy()
+        if prims.bend is not None:
+            nn = _bent_rect_normals(prims, j, P, nn)
         flip = np.einsum("ij,ij->i", nn, D) > 0
         nn[flip] *= -1
     nn /= np.linalg.norm(nn, axis=1, keepdims=True)
+    return nn
+
+
+def _bent_print(prims, jj: int, P: np.ndarray):
+    """Print coordinates (bx, by) and bend angles of hits ``P`` (M, 3, alley frame) on the bent
+    rectangle ``jj``."""
+    Pb = (P - prims.c[jj]) @ prims.R[jj]          # alley -> the rectangle's frame
+    return print_from_bent(Pb, prims.bend[jj])
+
+
+def _bent_rect_normals(prims, j: np.ndarray, P: np.ndarray, nn: np.ndarray) -> np.ndarray:
+    """``nn`` (N, 3) with the hits on bent rectangles given their surface's local normal."""
+    nn = nn.copy()
+    for jj in np.unique(j):
+        if prims.bent(int(jj)):
+            m = j == jj
+            _, _, phi = _bent_print(prims, int(jj), P[m])
+            nn[m] = bent_normals(phi, prims.bend[jj]) @ prims.R[jj].T
     return nn
 
 
@@ -288,6 +308,14 @@ def _board_albedo(ctx, prims, j, P, D, t, dx, dy, dz, flat_idx, shape):
     Du = np.stack(gdx[0:3], 1)
     Dv = np.stack(gdx[3:6], 1)
     nrm = R[:, :, 2]
+    if prims.bend is not None:
+        # a bent board: the print coordinates are lengths along the surface, the footprint is
+        # taken on the local tangent plane
+        nrm = _bent_rect_normals(prims, j, P, nrm)
+        for jj in np.unique(j):
+            if prims.bent(int(jj)):
+                m = j == jj
+                bx[m], by[m], _ = _bent_print(prims, int(jj), P[m])
     dn = np.einsum("ij,ij->i", D, nrm)
     dn = np.where(np.abs(dn) < 1e-9, 1e-9, dn)
 
