@@ -2,6 +2,7 @@
 """Calibration speed: seconds for 20 and 40 stereo pairs at 1280x720, files to rig.
 
     .venv/bin/python benchmarks/bench_calibration.py [--quick] [--spread [--seeds 101,102,...]]
+    .venv/bin/python benchmarks/bench_calibration.py --bow [--seeds ...] [--bows 0,0.5,1,2,3] [--cache DIR]
 
 Renders 40 views of the seed's board (8x12 squares, 40 mm) with the example rig (simulator,
 no supersampling; not timed), writes them as PNG, then times what ``stereoloc calibrate`` does:
@@ -19,7 +20,16 @@ tuning seeds (1-4): the example rig with the seed board, the cheap 640x480 rig (
 with a 9x6 board of 30 mm squares filling 30-75 % of the width, and the same at 0.6-1.5 m.
 20 pairs each. Per configuration: median and worst of the errors, of |error| / sigma (the
 reported sigma covers the error when <= 3) and of sigma / value, for ``auto`` corners and for
-the detector's own corners.
+the detector's own corners. The looks are drawn flat (``max_bow_mm=0``), as when the table in
+docs/calibration.md was measured.
+
+``--bow``: what a bowed board does (``CalibLook.bow_mm``). Per seed one random flat look (and on
+odd seeds a random lens) is rendered with the board bent by each of ``--bows`` mm, about an axis
+and with a sign drawn per seed, from the same poses: the cheap rig with the 9x6 board of 30 mm at
+0.6-1.5 m and the example rig with the seed board. Per calibration (``auto`` corners): the errors,
+the worst |error| / sigma, the bow the check measured (:mod:`stereoloc.calibration.flatness`),
+whether it warned, and the errors of the solve on the measured bent board. ``--cache DIR`` keeps
+the detected corners of each render, so that a re-run after a change of the solve renders nothing.
 """
 from __future__ import annotations
 
@@ -90,7 +100,7 @@ def _spread_one(rig_name, dist, seed, n_views, refinement):
     if seed % 2:
         truth = random_lens_rig(truth, rng, strength=1.2)
     board = Board("chessboard", 7, 11, 0.04) if rig_name == "example" else Board("chessboard", 9, 6, 0.03)
-    look = random_look(rng, distance_m=dist)
+    look = random_look(rng, distance_m=dist, max_bow_mm=0.0)
     views = calibration_views(truth, board, n_views, seed=seed, look=look, supersample=1)
     a = detect_corners_many([v.left for v in views], board, workers=2, progress=False)
     b = detect_corners_many([v.right for v in views], board, workers=2, progress=False)
@@ -114,6 +124,101 @@ def _spread_one(rig_name, dist, seed, n_views, refinement):
                         zmax=max(z.values()), zkey=max(z, key=z.get), frac=max(v for k, v in frac.items() if k != "rotation_deg"),
                         frac_rot=frac["rotation_deg"], depth=cal.depth_std_pct, verdict=cal.verdict, cpu=c))
     return out
+
+
+BOW_CONFIGS = (("cheap", (0.6, 1.5)), ("example", None))
+
+
+def _bow_pairs(rig_name, dist, seed, bow_mm, n_views, cache):
+    """True rig and detected CornerPairs of one seed's look with the board bowed by ``bow_mm``."""
+    import pickle
+    from dataclasses import replace
+
+    from stereoloc.board import Board
+    from stereoloc.corners import detect_corners_many, pair_corners
+    from stereoloc.sim.calib import calibration_views, random_lens_rig, random_look
+    from stereoloc.sim.rigs import rig_by_name
+
+    path = None if cache is None else Path(cache) / f"bow_{rig_name}_{seed}_{bow_mm:g}_{n_views}.pkl"
+    rng = np.random.default_rng(seed)
+    truth = rig_by_name(rig_name)
+    if seed % 2:
+        truth = random_lens_rig(truth, rng, strength=1.2)
+    board = Board("chessboard", 7, 11, 0.04) if rig_name == "example" else Board("chessboard", 9, 6, 0.03)
+    if path is not None and path.exists():
+        return truth, board, pickle.loads(path.read_bytes())
+    brng = np.random.default_rng([seed, 0xB0B])            # the bow's sign and axis, per seed
+    sign, axis = float(brng.choice((-1.0, 1.0))), float(brng.uniform(0.0, 180.0))
+    look = replace(random_look(rng, distance_m=dist, max_bow_mm=0.0), bow_mm=sign * bow_mm, bow_axis_deg=axis)
+    views = calibration_views(truth, board, n_views, seed=seed, look=look, supersample=1)
+    a = detect_corners_many([v.left for v in views], board, workers=2, progress=False)
+    b = detect_corners_many([v.right for v in views], board, workers=2, progress=False)
+    pairs = [pair_corners(x, y, board, left_name=f"l{k}", right_name=f"r{k}") for k, (x, y) in enumerate(zip(a, b))]
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(pickle.dumps(pairs))
+    return truth, board, pairs
+
+
+def _rig_errors(val: dict, truth) -> dict:
+    """Errors of the parameters ``val`` (fx_left .. cy_right px, baseline_m, R) against ``truth``."""
+    from stereoloc.frames import rotation_angle_deg
+
+    err = {}
+    for side in ("left", "right"):
+        for k in ("fx", "fy", "cx", "cy"):
+            err[f"{k}_{side}"] = val[f"{k}_{side}"] - getattr(getattr(truth, side), k)
+    err["baseline_m"] = val["baseline_m"] - truth.baseline_m
+    err["rotation_deg"] = rotation_angle_deg(val["R"] @ truth.R_right_left.T)
+    return err
+
+
+def _summary(err: dict, truth) -> tuple:
+    f = max(abs(err[k]) / truth.left.fx_px for k in ("fx_left", "fy_left", "fx_right", "fy_right"))
+    pp = max(abs(err[k]) for k in ("cx_left", "cy_left", "cx_right", "cy_right"))
+    return 100 * f, pp, 100 * abs(err["baseline_m"]) / truth.baseline_m, err["rotation_deg"]
+
+
+def bow_sweep(seeds, bows, n_views, cache=None, configs=None) -> int:
+    from stereoloc.calibration import calibrate_stereo
+
+    print(f"## Calibration with a bowed board ({n_views} pairs, seeds {', '.join(map(str, seeds))})")
+    print()
+    print("Errors of the calibration (focal [%] and principal point [px]: the worst of both cameras); z = the "
+          "worst |error| / reported sigma over fx..cy, baseline and rotation; the bow measured by each camera "
+          "(+- its sigma); whether the verdict says the board is not flat; the errors of the solve on the "
+          "measured bent board.")
+    print()
+    print("| rig | seed | bow [mm] | focal [%] | pp [px] | baseline [%] | rotation [deg] | z (worst) | RMS [px] | "
+          "measured bow L / R [mm] | warns | verdict | bent solve: focal [%] / pp [px] / baseline [%] |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for i, (rig_name, dist) in enumerate(BOW_CONFIGS):
+        if configs is not None and i not in configs:
+            continue
+        for seed in seeds:
+            for bow in bows:
+                truth, board, pairs = _bow_pairs(rig_name, dist, seed, bow, n_views, cache)
+                cal = calibrate_stereo(pairs, board)
+                est = cal.rig
+                val = {f"{k}_{side}": getattr(getattr(est, side), k) for side in ("left", "right")
+                       for k in ("fx", "fy", "cx", "cy")}
+                val.update(baseline_m=est.baseline_m, R=est.R_right_left)
+                err = _rig_errors(val, truth)
+                z = {k: abs(err[k]) / cal.param_std[k] for k in SPREAD_KEYS}
+                zk = max(z, key=z.get)
+                sh = cal.board_shape
+                bent = "-"
+                if sh is not None and sh.shift:
+                    vb = {k: val[k] + sh.shift[k] for k in sh.shift if k in val}
+                    vb["R"] = val["R"]              # (the shift keeps the rotation only as an angle)
+                    fb, pb, bb, _ = _summary(_rig_errors(vb, truth), truth)
+                    bent = f"{fb:.3f} / {pb:.2f} / {bb:.3f}"
+                meas = "-" if sh is None else f"{sh.bow_left_mm:+.2f} / {sh.bow_right_mm:+.2f} +- {sh.bow_std_mm:.2f}"
+                f, pp, b, rot = _summary(err, truth)
+                print(f"| {rig_name} | {seed} | {bow:g} | {f:.3f} | {pp:.2f} | {b:.3f} | {rot:.4f} | {z[zk]:.2f} ({zk}) | "
+                      f"{cal.rms_stereo_px:.3f} | {meas} | {'yes' if sh is not None and sh.bent else 'no'} | "
+                      f"{cal.verdict} | {bent} |", flush=True)
+    return 0
 
 
 def spread(seeds, n_views, configs=None) -> int:
@@ -152,11 +257,18 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="8 and 16 pairs at 640x360")
     ap.add_argument("--spread", action="store_true", help="accuracy and sigma coverage over random looks")
+    ap.add_argument("--bow", action="store_true", help="what a bowed board does (see the module docstring)")
+    ap.add_argument("--bows", default="0,0.5,1,2,3", help="bow depths for --bow, mm")
+    ap.add_argument("--cache", default=None, help="--bow: folder for the detected corners of each render")
     ap.add_argument("--seeds", default="101,102,103,104,105,106", help="look seeds for --spread (not 1-4)")
     ap.add_argument("--views", type=int, default=20, help="pairs per calibration for --spread")
     ap.add_argument("--configs", default=None, help="--spread configurations to run, e.g. 1,2 (default all: "
                     + "; ".join(f"{i} {r} {b}" for i, (r, b, _) in enumerate(SPREAD_CONFIGS)) + ")")
     args = ap.parse_args(argv)
+    if args.bow:
+        configs = None if args.configs is None else {int(c) for c in args.configs.split(",")}
+        return bow_sweep([int(s) for s in args.seeds.split(",")], [float(b) for b in args.bows.split(",")],
+                         args.views, args.cache, configs)
     if args.spread:
         configs = None if args.configs is None else {int(c) for c in args.configs.split(",")}
         return spread([int(s) for s in args.seeds.split(",")], args.views, configs)

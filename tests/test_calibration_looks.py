@@ -31,7 +31,9 @@ def cheap_look_set():
 
     rig = cheap_rig()
     board = Board("chessboard", 9, 6, 0.03)
-    look = random_look(np.random.default_rng(LOOK_SEED), distance_m=DISTANCE_M)
+    # a flat board: this look is the one the test was written on (random_look bows half the looks
+    # since; a bowed board is tested in test_calibration_flatness.py)
+    look = random_look(np.random.default_rng(LOOK_SEED), distance_m=DISTANCE_M, max_bow_mm=0.0)
     views = calibration_views(rig, board, N_VIEWS, seed=LOOK_SEED, look=look, supersample=1)
     L = detect_corners_many([v.left for v in views], board, progress=False)
     R = detect_corners_many([v.right for v in views], board, progress=False)

@@ -191,7 +191,25 @@ def depth_advice(covs, n_views: int, depth_pct: float, target_pct: float) -> str
     return more
 
 
-def _verdict(*, rms, epi, sq_rel, pairs, n_rejected, n_total, covs, std, K1, depth=None):
+def _board_reason(shape, fx_px: float, baseline_m: float) -> str:
+    """The verdict's reason for a board that is not flat (a :class:`.flatness.BoardShape`)."""
+    text = (f"the board is not flat: its corners bow {abs(shape.bow_mm):.2f} mm off a plane (a bent board fitted "
+            f"to the views: {shape.bow_left_mm:+.2f} mm in the left camera, {shape.bow_right_mm:+.2f} mm in the right, "
+            f"+-{shape.bow_std_mm:.2f} mm)")
+    sh = shape.shift
+    if sh:
+        f_pct = 100 * max(abs(sh[k]) for k in ("fx_left", "fy_left", "fx_right", "fy_right")) / fx_px
+        pp = max(abs(sh[k]) for k in ("cx_left", "cy_left", "cx_right", "cy_right"))
+        text += (f"; modelling the bend moves the focal length by {f_pct:.2f} %, the principal point by "
+                 f"{pp:.1f} px, the baseline by {100 * abs(sh['baseline_m']) / baseline_m:.2f} % and the rotation "
+                 f"by {sh['rotation_deg']:.3f} deg, which the standard deviations include")
+    return text + (": glue the print flat on something rigid (float glass, an aluminium or dibond plate) and "
+                   "take the views again")
+
+
+def _verdict(*, rms, epi, sq_rel, pairs, n_rejected, n_total, covs, std, K1, depth=None, board=None):
+    """The verdict and its reasons. ``depth`` = (depth std %, target %, at m); ``board`` =
+    (BoardShape or None, baseline m)."""
     level = 0
     reasons = []
 
@@ -235,6 +253,8 @@ def _verdict(*, rms, epi, sq_rel, pairs, n_rejected, n_total, covs, std, K1, dep
             if sp["skew"] < 0.5 * SPREAD_TARGETS["skew"]:
                 flag(1, "the board is nearly parallel to the image in every view: add views with the "
                         "board tilted by 30-45 degrees left/right and up/down")
+    if board is not None and board[0] is not None and board[0].bent:
+        flag(1, _board_reason(board[0], float(K1[0, 0]), board[1]))
     fx_rel = std.get("fx_left", float("nan")) / K1[0, 0]
     if np.isfinite(fx_rel) and fx_rel > FOCAL_STD_LIMITS[0]:
         flag(1 if fx_rel <= FOCAL_STD_LIMITS[1] else 2,

@@ -128,21 +128,28 @@ class Solution:
 # --------------------------------------------------------------------------------------
 # solve
 # --------------------------------------------------------------------------------------
-def _obj(board: Board, ids: np.ndarray) -> np.ndarray:
-    return np.ascontiguousarray(board.object_points()[ids].reshape(-1, 1, 3), dtype=np.float32)
+def _obj(board: Board, ids: np.ndarray, points_board: np.ndarray | None = None) -> np.ndarray:
+    pts = board.object_points() if points_board is None else points_board
+    return np.ascontiguousarray(pts[ids].reshape(-1, 1, 3), dtype=np.float32)
 
 
 def _img(uv: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(uv).reshape(-1, 1, 2), dtype=np.float32)
 
 
-def _mono(board: Board, corners: list, size: ImageSize, model: str):
+def _mono(board: Board, corners: list, size: ImageSize, model: str, points_board: np.ndarray | None = None):
     cv2 = _cv2()
-    obj = [_obj(board, c.ids) for c in corners]
+    obj = [_obj(board, c.ids, points_board) for c in corners]
     img = [_img(c.uv_px) for c in corners]
+    K = D = None
+    flags = _base_flags(model)
+    if points_board is not None:
+        # a board that is not flat needs a starting guess: the flat board's solution
+        _, K, D, *_ = _mono(board, corners, size, model)
+        flags |= _flags("CALIB_USE_INTRINSIC_GUESS")
     try:
         rms, K, D, rvecs, tvecs, std_in, _std_ex, per_view = cv2.calibrateCameraExtended(
-            obj, img, size.as_tuple(), None, None, flags=_base_flags(model), criteria=_criteria())
+            obj, img, size.as_tuple(), K, D, flags=flags, criteria=_criteria())
     except cv2.error as e:
         raise CalibrationError(f"camera calibration failed: {str(e).strip().splitlines()[-1]}",
                                field="views") from None
@@ -157,11 +164,14 @@ def _rt_T(rvec, tvec) -> np.ndarray:
     return T
 
 
-def solve(views: Sequence[CornerPair], board: Board, size: ImageSize, model: str) -> Solution:
+def solve(views: Sequence[CornerPair], board: Board, size: ImageSize, model: str, *,
+          points_board: np.ndarray | None = None) -> Solution:
+    """Mono, stereo and joint solve of ``views``; ``points_board`` (N, 3) m replaces the board's
+    flat corners (``board.object_points()``) by measured ones (a board that is not flat)."""
     cv2 = _cv2()
-    rms_l, K1, D1, rv_l, tv_l, std_l, _ = _mono(board, [v.left for v in views], size, model)
-    rms_r, K2, D2, rv_r, tv_r, std_r, _ = _mono(board, [v.right for v in views], size, model)
-    obj = [_obj(board, v.ids) for v in views]
+    rms_l, K1, D1, rv_l, tv_l, std_l, _ = _mono(board, [v.left for v in views], size, model, points_board)
+    rms_r, K2, D2, rv_r, tv_r, std_r, _ = _mono(board, [v.right for v in views], size, model, points_board)
+    obj = [_obj(board, v.ids, points_board) for v in views]
     il = [_img(v.uv_left_px) for v in views]
     ir = [_img(v.uv_right_px) for v in views]
     crit = _criteria()

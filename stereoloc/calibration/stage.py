@@ -15,6 +15,7 @@ from ..board import Board, board_to_dict
 from ..corners import MIN_CHARUCO_CORNERS, CornerPair
 from ..errors import CalibrationError, ValidationError
 from ..rig import CalibrationQuality, CameraModel, ImageSize, RejectedView, StereoRig
+from .flatness import BoardShape, board_shape
 from .quality import Coverage, ViewError, _coverage, _param_std, _verdict, stereo_checks
 from .refinement import REFINEMENT_CHOICES, apply_refinement, select_refinement
 from .uncertainty import DEPTH_CHECK_M, combine_std, depth_std_pct, jackknife_std, model_std
@@ -41,7 +42,10 @@ class StereoCalibration:
     method's held-out RMS (px). ``param_std`` are the honest standard deviations (the larger of
     ``param_std_solver``, OpenCV's covariance, and ``param_std_jackknife``, a re-calibration
     over groups of views, with ``param_std_model``, the lens-model term, added in quadrature;
-    see :mod:`.uncertainty`); ``depth_std_pct`` the relative depth error (1 sigma, %) they cause at
+    see :mod:`.uncertainty`), and ``param_std_board``, a bent board's term (:mod:`.flatness`:
+    each parameter's shift when the board's measured shape replaces the plane; empty when the
+    board is flat or was not checked), in quadrature; ``board_shape`` is that measurement (None
+    when not made); ``depth_std_pct`` the relative depth error (1 sigma, %) they cause at
     ``depth_check_m``.
     """
 
@@ -76,6 +80,8 @@ class StereoCalibration:
     depth_std_pct: float = float("nan")
     depth_check_m: float = DEPTH_CHECK_M
     depth_target_pct: float = float("nan")
+    param_std_board: dict[str, float] = field(default_factory=dict)
+    board_shape: BoardShape | None = None
 
     @property
     def quality(self) -> CalibrationQuality:
@@ -216,13 +222,16 @@ def calibrate_stereo(pairs: Sequence[CornerPair], board: Board, *, image_size: I
     std_solver = _param_std(sol, model)
     std_jk = jackknife_std(active, board, size, model, sol, seed=seed) if jackknife else {}
     std_model = model_std(active, board, size, model, sol) if jackknife else {}
-    std = combine_std(std_solver, std_jk, std_model)
+    shape = board_shape(active, board, size, model, sol) if jackknife else None
+    std_board = {k: abs(v) for k, v in shape.shift.items()} if shape is not None else {}
+    std = combine_std(std_solver, std_jk, std_model, std_board)
     depth_pct = depth_std_pct(std, std_jk, float(sol.K1[0, 0]), float(np.linalg.norm(sol.T)))
     verdict, reasons = _verdict(rms=sol.rms, epi=chk.epipolar_rms_px,
                                 sq_rel=chk.square_size_measured_m / board.square_size_m - 1.0,
                                 pairs=len(active), n_rejected=len(rejected), n_total=len(pairs),
                                 covs=(cov_l, cov_r), std=std, K1=sol.K1,
-                                depth=(depth_pct, depth_target_pct, DEPTH_CHECK_M))
+                                depth=(depth_pct, depth_target_pct, DEPTH_CHECK_M),
+                                board=(shape, float(np.linalg.norm(sol.T))))
     rig = _rig(sol, model, size, board, chk, active, rejected, std, verdict, reasons, rms_l, rms_r)
     return StereoCalibration(
         rig=rig, board=board, image_size=size, distortion=model, model_selection=model_scores,
@@ -232,7 +241,8 @@ def calibrate_stereo(pairs: Sequence[CornerPair], board: Board, *, image_size: I
         coverage_left=cov_l, coverage_right=cov_r, verdict=verdict, reasons=reasons,
         warnings=tuple(warnings), outlier_threshold_px=float(thr), rounds=rounds, corners_dropped=dropped,
         refinement=refinement, refinement_scores=ref_scores, param_std_solver=std_solver,
-        param_std_jackknife=std_jk, param_std_model=std_model, depth_std_pct=depth_pct, depth_target_pct=float(depth_target_pct))
+        param_std_jackknife=std_jk, param_std_model=std_model, depth_std_pct=depth_pct,
+        depth_target_pct=float(depth_target_pct), param_std_board=std_board, board_shape=shape)
 
 
 def _rig(sol, model, size, board, chk, active, rejected, std, verdict, reasons, rms_l, rms_r) -> StereoRig:

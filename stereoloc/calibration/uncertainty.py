@@ -158,17 +158,19 @@ def model_std(views: Sequence[CornerPair], board: Board, size: ImageSize, model:
 
 
 def combine_std(solver: dict[str, float], jackknife: dict[str, float],
-                model: dict[str, float] | None = None) -> dict[str, float]:
+                model: dict[str, float] | None = None, board: dict[str, float] | None = None) -> dict[str, float]:
     """Per key the larger of the solver's and the jackknife's standard deviation (baseline and
-    rotation: the jackknife's, when there is one), with the lens-model term added in quadrature."""
+    rotation: the jackknife's, when there is one), with the systematic terms (the lens model's,
+    a bent board's, :mod:`.flatness`) added in quadrature."""
     out = dict(solver)
     for key, v in jackknife.items():
         if key == "depth_rel" or not np.isfinite(v):
             continue
         out[key] = float(v) if key in _JACKKNIFE_ONLY else float(max(out.get(key, 0.0), v))
-    for key, v in (model or {}).items():
-        if key in out and np.isfinite(v):
-            out[key] = float(np.hypot(out[key], v))
+    for term in (model or {}, board or {}):
+        for key, v in term.items():
+            if key in out and np.isfinite(v):
+                out[key] = float(np.hypot(out[key], v))
     return out
 
 

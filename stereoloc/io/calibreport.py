@@ -80,6 +80,8 @@ def report_dict(cal, *, unpaired: Sequence[str] = (), inputs: dict[str, Any] | N
         "param_std_solver": dict(cal.param_std_solver),
         "param_std_jackknife": {k: v for k, v in cal.param_std_jackknife.items() if k != "depth_rel"},
         "param_std_model": dict(cal.param_std_model),
+        "param_std_board": dict(cal.param_std_board),
+        "board_shape": _board_shape_dict(cal.board_shape),
         "depth_std_pct": _f(cal.depth_std_pct),
         "depth_check_m": cal.depth_check_m,
         "depth_target_pct": _f(cal.depth_target_pct),
@@ -93,6 +95,15 @@ def report_dict(cal, *, unpaired: Sequence[str] = (), inputs: dict[str, Any] | N
         "date": q.date,
         "software": q.software,
     }
+
+
+def _board_shape_dict(shape) -> dict[str, Any] | None:
+    """The board-flatness check (calibration/flatness.py) as plain numbers; None when not made."""
+    if shape is None:
+        return None
+    return {"bow_mm": shape.bow_mm, "bow_left_mm": shape.bow_left_mm, "bow_right_mm": shape.bow_right_mm,
+            "bow_std_mm": shape.bow_std_mm, "not_flat": bool(shape.bent), "views": shape.n_views,
+            "shift": dict(shape.shift)}
 
 
 def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
@@ -138,6 +149,10 @@ def _markdown(cal, d: dict[str, Any], figures: Sequence[str]) -> str:
             (f"depth error at {cal.depth_check_m:g} m", f"{cal.depth_std_pct:.2f} % (1 sigma; needed "
              f"{cal.depth_target_pct:g} % at 3 sigma)",
              "what the calibration's own uncertainty does to every measured distance"),
+            ("board flatness", "not checked" if cal.board_shape is None else
+             f"bow {cal.board_shape.bow_left_mm:+.2f} / {cal.board_shape.bow_right_mm:+.2f} mm (left / right, "
+             f"+-{cal.board_shape.bow_std_mm:.2f}): " + ("NOT flat" if cal.board_shape.bent else "flat"),
+             "a bent board fitted to the views; a bend is in the standard deviations when found"),
             ("corner refinement", cal.refinement,
              "chosen by held-out reprojection error on these views" if cal.refinement_scores else ""),
             ("views used / rejected", f"{len(cal.views)} / {len(cal.rejected)}", ""),
