@@ -181,6 +181,7 @@ def _summary(err: dict, truth) -> tuple:
 
 def bow_sweep(seeds, bows, n_views, cache=None, configs=None) -> int:
     from stereoloc.calibration import calibrate_stereo
+    from stereoloc.calibration.uncertainty import combine_std
 
     print(f"## Calibration with a bowed board ({n_views} pairs, seeds {', '.join(map(str, seeds))})")
     print()
@@ -189,9 +190,10 @@ def bow_sweep(seeds, bows, n_views, cache=None, configs=None) -> int:
           "(+- its sigma); whether the verdict says the board is not flat; the errors of the solve on the "
           "measured bent board.")
     print()
-    print("| rig | seed | bow [mm] | focal [%] | pp [px] | baseline [%] | rotation [deg] | z (worst) | RMS [px] | "
-          "measured bow L / R [mm] | warns | verdict | bent solve: focal [%] / pp [px] / baseline [%] |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| rig | seed | bow [mm] | focal [%] | pp [px] | baseline [%] | rotation [deg] | z (worst) | "
+          "z without the bend's term | RMS [px] | measured bow L / R [mm] | warns | verdict | "
+          "bent solve: focal [%] / pp [px] / baseline [%] |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for i, (rig_name, dist) in enumerate(BOW_CONFIGS):
         if configs is not None and i not in configs:
             continue
@@ -206,6 +208,9 @@ def bow_sweep(seeds, bows, n_views, cache=None, configs=None) -> int:
                 err = _rig_errors(val, truth)
                 z = {k: abs(err[k]) / cal.param_std[k] for k in SPREAD_KEYS}
                 zk = max(z, key=z.get)
+                # the same without the bent board's term: what the sigmas said before the check
+                std0 = combine_std(cal.param_std_solver, cal.param_std_jackknife, cal.param_std_model)
+                z0 = max(abs(err[k]) / std0[k] for k in SPREAD_KEYS)
                 sh = cal.board_shape
                 bent = "-"
                 if sh is not None and sh.shift:
@@ -216,6 +221,7 @@ def bow_sweep(seeds, bows, n_views, cache=None, configs=None) -> int:
                 meas = "-" if sh is None else f"{sh.bow_left_mm:+.2f} / {sh.bow_right_mm:+.2f} +- {sh.bow_std_mm:.2f}"
                 f, pp, b, rot = _summary(err, truth)
                 print(f"| {rig_name} | {seed} | {bow:g} | {f:.3f} | {pp:.2f} | {b:.3f} | {rot:.4f} | {z[zk]:.2f} ({zk}) | "
+                      f"{z0:.2f} | "
                       f"{cal.rms_stereo_px:.3f} | {meas} | {'yes' if sh is not None and sh.bent else 'no'} | "
                       f"{cal.verdict} | {bent} |", flush=True)
     return 0
