@@ -5,8 +5,8 @@ same in every view, so neither OpenCV's covariance nor the jackknife over views
 (:mod:`.uncertainty`) sees it, while it moves the focal length, the principal point and the
 stereo pose (a bowl seen nearly face-on looks much like another focal length). So each camera's
 views are fitted once more with a board whose corners sag by a quadratic of their position
-(three coefficients: a cylinder of any axis, a dome, a saddle), by Gauss-Newton on every
-intrinsic, every view's pose and the sag together, from the flat solve. (OpenCV's
+(three coefficients: a cylinder of any axis, a dome, a saddle), by Levenberg-Marquardt on every
+intrinsic, every view's pose and the sag together, from the solution. (OpenCV's
 object-releasing method, ``calibrateCameraRO``, frees every corner instead: it measured the same
 bows but took 5 s of CPU per camera on 20 views of 54 corners, more than 10 times the fit here.) The sag gives
 the **bow**: how far the corner where it is largest lies off the plane touching the board at
@@ -33,8 +33,8 @@ from ..board import Board
 from ..corners import CornerPair
 from ..errors import CalibrationError
 from ..rig import ImageSize
-from .solve import _N_DIST, Solution, _base_flags, _criteria, _cv2, _img, _obj, solve
-from .uncertainty import _params
+from .solve import _N_DIST, Solution, _cv2, solve
+from .uncertainty import _RICHER_MODEL, _params
 
 __all__ = ["BOW_MIN_MM", "BOW_SIGMAS", "MIN_VIEWS_FLATNESS", "BoardShape", "board_shape", "bow_from_sag"]
 
@@ -43,9 +43,6 @@ __all__ = ["BOW_MIN_MM", "BOW_SIGMAS", "MIN_VIEWS_FLATNESS", "BoardShape", "boar
 #: development renders, where a bow of 0.5 mm already moved fx by 0.9-1.1 % (docs/calibration.md).
 BOW_MIN_MM = 0.1
 BOW_SIGMAS = 3.0
-#: the lens model of the sag fits: the check is about the board, not the lens (the refinement
-#: comparison uses the same); a rational fit that diverges would take the check with it
-SHAPE_MODEL = "k1k2k3"
 #: fewest views with every corner for the check
 MIN_VIEWS_FLATNESS = 6
 
@@ -87,8 +84,8 @@ class BoardShape:
         return abs(self.bow_mm) > max(BOW_MIN_MM, BOW_SIGMAS * self.bow_std_mm)
 
 
-#: Gauss-Newton iterations of the sag fit (it starts at the flat solution; 3-4 converge)
-SAG_ITERATIONS = 6
+#: Levenberg-Marquardt iterations of the sag fit (it starts at the flat solution; 3-4 converge)
+SAG_ITERATIONS = 8
 
 
 def _sag_basis(xy_board: np.ndarray) -> tuple[np.ndarray, float]:
@@ -118,62 +115,82 @@ def _free_dist(model: str) -> list[int]:
     return {"k1k2": [0, 1, 2, 3], "k1k2k3": [0, 1, 2, 3, 4], "rational": [0, 1, 2, 3, 4, 5, 6, 7]}[model]
 
 
-def _sag_fit(board: Board, corners: list, size: ImageSize, model: str):
-    """One camera's views fitted with a board of quadratic sag (3 parameters) by Gauss-Newton on
-    every intrinsic, every pose and the sag, from the flat board's solve. Returns the sag (3,)
-    metres at the edge and its covariance (3, 3) (the residuals' variance times the inverse
-    normal matrix), or None when the flat solve fails."""
+def _sag_system(corners, B, K, D, poses, coef, free):
+    """Residuals (M,) px and Jacobian (M, intrinsics + 6 per view + 3) of one camera's views
+    seen with intrinsics ``K``, ``D``, poses (rvec, tvec) and a board of sag ``coef``."""
+    cv2 = _cv2()
+    n_in = 4 + len(free)
+    rows, res = [], []
+    for k, c in enumerate(corners):
+        pts = np.zeros((len(c.ids), 3))
+        pts[:, :2] = B.xy[c.ids]
+        pts[:, 2] = B.basis[c.ids] @ coef
+        uv, J = cv2.projectPoints(pts, poses[k][:3], poses[k][3:], K, D)
+        uv2, _ = cv2.projectPoints(pts + [0.0, 0.0, 1e-6], poses[k][:3], poses[k][3:], K, D)
+        J = J.reshape(-1, J.shape[-1])
+        d_z = ((uv2 - uv).reshape(-1) / 1e-6)                       # d(u, v) / d(z) of each corner
+        row = np.zeros((len(d_z), n_in + 6 * len(corners) + 3))
+        row[:, :4] = J[:, 6:10]                                     # fx, fy, cx, cy
+        row[:, 4:n_in] = J[:, 10:][:, free]
+        row[:, n_in + 6 * k:n_in + 6 * k + 6] = J[:, :6]            # rvec, tvec
+        row[:, -3:] = d_z[:, None] * np.repeat(B.basis[c.ids], 2, axis=0)
+        rows.append(row)
+        res.append((c.uv_px - uv.reshape(-1, 2)).reshape(-1))
+    return np.concatenate(res), np.vstack(rows)
+
+
+@dataclass(frozen=True)
+class _Basis:
+    xy: np.ndarray          # (N, 2) flat corners, m
+    basis: np.ndarray       # (N, 3) the sag's basis (:func:`_sag_basis`)
+
+
+def _sag_fit(board: Board, corners: list, model: str, K, D, T_cam_board: list):
+    """One camera's views fitted with a board of quadratic sag (3 parameters) by
+    Levenberg-Marquardt on every intrinsic, every pose and the sag, from the flat solution
+    (``K``, ``D`` and the poses ``T_cam_board`` (4, 4) of the views). Returns the sag (3,), metres
+    at the edge, and its covariance (3, 3) (the residuals' variance times the inverse normal
+    matrix)."""
     cv2 = _cv2()
     obj = board.object_points()
-    B, _ = _sag_basis(obj[:, :2])
-    try:
-        _, K, D, rvecs, tvecs = cv2.calibrateCamera([_obj(board, c.ids) for c in corners],
-                                                    [_img(c.uv_px) for c in corners], size.as_tuple(), None, None,
-                                                    flags=_base_flags(model), criteria=_criteria())[:5]
-    except cv2.error:
-        return None
-    D = D.reshape(-1)[:_N_DIST[model]].astype(float)
+    B = _Basis(obj[:, :2], _sag_basis(obj[:, :2])[0])
     free = _free_dist(model)
-    poses = [np.concatenate([np.ravel(r), np.ravel(t)]).astype(float) for r, t in zip(rvecs, tvecs)]
-    coef = np.zeros(3)
     n_in = 4 + len(free)
+    K, D = np.array(K, float), np.array(D, float).reshape(-1)[:_N_DIST[model]]
+    poses = [np.concatenate([cv2.Rodrigues(T[:3, :3])[0].ravel(), T[:3, 3]]) for T in T_cam_board]
+    coef = np.zeros(3)
+    r, J = _sag_system(corners, B, K, D, poses, coef, free)
+    lam = 1e-6
     for _ in range(SAG_ITERATIONS):
-        P = obj.copy()
-        P[:, 2] = B @ coef
-        dz = np.zeros_like(P)
-        dz[:, 2] = 1e-6
-        rows, res = [], []
-        for k, c in enumerate(corners):
-            pts = P[c.ids]
-            uv, J = cv2.projectPoints(pts, poses[k][:3], poses[k][3:], K, D)
-            uv2, _ = cv2.projectPoints(pts + dz[c.ids], poses[k][:3], poses[k][3:], K, D)
-            J = J.reshape(-1, J.shape[-1])
-            d_z = ((uv2 - uv).reshape(-1, 2) / 1e-6).reshape(-1)          # d(u, v) / d(z) per corner
-            Jq = d_z[:, None] * np.repeat(B[c.ids], 2, axis=0)
-            row = np.zeros((len(d_z), n_in + 6 * len(corners) + 3))
-            row[:, :4] = J[:, 6:10]                                     # fx, fy, cx, cy
-            row[:, 4:n_in] = J[:, 10:][:, free]
-            row[:, n_in + 6 * k:n_in + 6 * k + 6] = J[:, :6]            # rvec, tvec
-            row[:, -3:] = Jq
-            rows.append(row)
-            res.append((c.uv_px - uv.reshape(-1, 2)).reshape(-1))
-        J, r = np.vstack(rows), np.concatenate(res)
-        step, *_ = np.linalg.lstsq(J, r, rcond=None)
-        K = K.copy()
-        K[0, 0] += step[0]
-        K[1, 1] += step[1]
-        K[0, 2] += step[2]
-        K[1, 2] += step[3]
-        D[free] += step[4:n_in]
-        for k in range(len(corners)):
-            poses[k] = poses[k] + step[n_in + 6 * k:n_in + 6 * k + 6]
-        coef = coef + step[-3:]
-        if np.max(np.abs(step[-3:])) < 1e-8:
-            break
+        A = J.T @ J
+        g = J.T @ r
+        step = np.linalg.solve(A + lam * np.diag(np.diag(A)), g)
+        K2 = K.copy()
+        K2[0, 0] += step[0]
+        K2[1, 1] += step[1]
+        K2[0, 2] += step[2]
+        K2[1, 2] += step[3]
+        D2 = D.copy()
+        D2[free] += step[4:n_in]
+        poses2 = [p + step[n_in + 6 * k:n_in + 6 * k + 6] for k, p in enumerate(poses)]
+        r2, J2 = _sag_system(corners, B, K2, D2, poses2, coef + step[-3:], free)
+        if r2 @ r2 <= r @ r:
+            K, D, poses, coef, r, J, lam = K2, D2, poses2, coef + step[-3:], r2, J2, lam / 10
+            if np.max(np.abs(step[-3:])) < 1e-8:
+                break
+        else:                               # a step that does not lower the error is not taken
+            lam *= 100
     dof = max(len(r) - J.shape[1], 1)
-    resid = r - J @ step                  # the last step's linear prediction of the residuals
-    cov = float(resid @ resid) / dof * np.linalg.pinv(J.T @ J)[-3:, -3:]
+    cov = float(r @ r) / dof * np.linalg.pinv(J.T @ J)[-3:, -3:]
     return coef, cov
+
+
+def _T(rvec, tvec) -> np.ndarray:
+    cv2 = _cv2()
+    T = np.eye(4)
+    T[:3, :3] = cv2.Rodrigues(np.asarray(rvec, float).reshape(3))[0]
+    T[:3, 3] = np.asarray(tvec, float).reshape(3)
+    return T
 
 
 def _shift(a: Solution, b: Solution) -> dict[str, float]:
@@ -197,10 +214,14 @@ def board_shape(views: Sequence[CornerPair], board: Board, size: ImageSize, mode
     if len(keep) < MIN_VIEWS_FLATNESS:
         return None
     sub = [views[i] for i in keep]
-    fl = _sag_fit(board, [v.left for v in sub], size, SHAPE_MODEL)
-    fr = _sag_fit(board, [v.right for v in sub], size, SHAPE_MODEL)
-    if fl is None or fr is None:
-        return None
+    # start from the solution: its poses of the left camera, and through the rig the right's
+    T_rl = np.eye(4)
+    T_rl[:3, :3], T_rl[:3, 3] = sol.R, np.asarray(sol.T).reshape(3)
+    T_lb = [_T(sol.rvecs[i], sol.tvecs[i]) for i in keep]
+    # k3 free too: a lens the simpler model leaves a little off must not pass for a bend
+    fit_model = _RICHER_MODEL.get(model, model)
+    fl = _sag_fit(board, [v.left for v in sub], fit_model, sol.K1, sol.D1, T_lb)
+    fr = _sag_fit(board, [v.right for v in sub], fit_model, sol.K2, sol.D2, [T_rl @ T for T in T_lb])
     obj = board.object_points()
     B, _ = _sag_basis(obj[:, :2])
     pts = obj.copy()
