@@ -83,3 +83,17 @@ def sequence(rig_name: str = "example", seed: int = 0, n_frames: int = 3, size: 
 # calibration tests: the seed paper's board (8 x 12 squares = 7 x 11 inner corners, 40 mm),
 # symmetric under a 180-degree turn
 BOARDS["seed7x11"] = ("chessboard", 7, 11, 0.04, None, "5X5_100")
+
+
+def simd_platform() -> str:
+    """What the renders' bits depend on besides the code: the numpy and OpenCV builds and whether
+    numpy dispatches AVX-512 kernels (its transcendental functions differ in the last bits)."""
+    import cv2
+    import numpy as np
+
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as feats
+    except ImportError:                                        # numpy < 2
+        from numpy.core._multiarray_umath import __cpu_features__ as feats
+    avx512 = bool(feats.get("AVX512F") or feats.get("X86_V4"))
+    return f"numpy {np.__version__}, OpenCV {cv2.__version__}, {'AVX-512' if avx512 else 'no AVX-512'}"

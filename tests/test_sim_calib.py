@@ -137,7 +137,8 @@ def test_calibration_view_arguments():
 #: SHA-256 (first 16 hex) of left, right and the true corners of small flat-board renders,
 #: recorded with the renderer before bowed boards existed: a flat look must leave every byte as
 #: it was. Tied to this numpy / OpenCV build (as test_sim_render.RENDER_SHA).
-FLAT_CALIB_SHA = {"chessboard": "27c23e9c3b4f6108", "charuco": "2a1e02f76a08eee3"}
+FLAT_CALIB_SHA = {"numpy 2.4.6, OpenCV 5.1.0, no AVX-512": {"chessboard": "27c23e9c3b4f6108",
+                                                          "charuco": "2a1e02f76a08eee3"}}
 #: a bent board's ray hits lie on its cylinder to this (metres; float64 closed form)
 BENT_SURFACE_TOL_M = 1e-9
 #: the detector finds a bent board's rendered corners within this of the true ones (median, px)
@@ -154,10 +155,13 @@ def _flat_case(kind):
             CalibLook(white=0.7, gloss=0.8, motion_px=2.0, jpeg_quality=80, bow_mm=0.0))
 
 
-@pytest.mark.parametrize("kind", list(FLAT_CALIB_SHA))
+@pytest.mark.parametrize("kind", ["chessboard", "charuco"])
 def test_flat_board_renders_as_before_bows_existed(kind):
     import hashlib
 
+    recorded = FLAT_CALIB_SHA.get(simcache.simd_platform())
+    if recorded is None:                  # the renderer's bits depend on the CPU's SIMD kernels
+        pytest.skip(f"calibration render hashes not recorded for {simcache.simd_platform()}")
     from stereoloc.sim import calibration_views
 
     board, look = _flat_case(kind)
@@ -166,7 +170,7 @@ def test_flat_board_renders_as_before_bows_existed(kind):
         assert np.array_equal(v.points_board, board.object_points())
         for a in (v.left, v.right, v.corners_left, v.corners_right):
             h.update(np.ascontiguousarray(a).tobytes())
-    assert h.hexdigest()[:16] == FLAT_CALIB_SHA[kind]
+    assert h.hexdigest()[:16] == recorded[kind]
 
 
 @pytest.fixture(scope="module")

@@ -275,21 +275,8 @@ def test_bayer_mosaic_option():
     assert abs(bay.left.mean() - base.left.mean()) < 2.0        # demosaicing keeps the exposure
 
 
-def _simd_platform() -> str:
-    """What the renders' bits depend on besides the code: the numpy and OpenCV builds and whether
-    numpy dispatches AVX-512 kernels (its transcendental functions differ in the last bits)."""
-    import cv2
-
-    try:
-        from numpy._core._multiarray_umath import __cpu_features__ as feats
-    except ImportError:                                        # numpy < 2
-        from numpy.core._multiarray_umath import __cpu_features__ as feats
-    avx512 = bool(feats.get("AVX512F") or feats.get("X86_V4"))
-    return f"numpy {np.__version__}, OpenCV {cv2.__version__}, {'AVX-512' if avx512 else 'no AVX-512'}"
-
-
 #: SHA-256 (first 16 hex) of left, right, depth and object map of small default-look renders, per
-#: platform (see _simd_platform). First recorded before sim/render.py was split into raycast /
+#: platform (see simcache.simd_platform). First recorded before sim/render.py was split into raycast /
 #: shading / sensor (issue 12, on an AVX-512 machine whose exact builds were not noted): the split
 #: and the default Look must leave every byte as it was. On an AVX2 machine two of the three
 #: renders differ in a few pixels (float rounding of numpy's SIMD kernels), so the hashes are
@@ -309,9 +296,9 @@ RENDER_CASES = [("example", 0), ("cheap", 3), ("example", 5)]
 def test_default_look_renders_byte_identical(rig_name, seed):
     import hashlib
 
-    recorded = RENDER_SHA.get(_simd_platform())
+    recorded = RENDER_SHA.get(simcache.simd_platform())
     if recorded is None:
-        pytest.skip(f"render hashes not recorded for {_simd_platform()}")
+        pytest.skip(f"render hashes not recorded for {simcache.simd_platform()}")
     kw = {("example", 0): {}, ("cheap", 3): dict(light="strong", supersample=2, blur=0.7, jpeg_quality=80),
           ("example", 5): dict(light="low", bayer=True)}[(rig_name, seed)]
     size = (320, 180) if rig_name == "example" else (320, 240)
