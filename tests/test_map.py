@@ -210,8 +210,13 @@ def test_row_names_and_outer_rows():
 
 # -- the Done-when figures on rendered drives (slow) --------------------------------------------
 @lru_cache(maxsize=None)
-def _drive(name: str, seed: int, n: int = 20, size=(640, 360)):
-    """Render a drive, locate with exact boxes (mount given), map it; cached per session."""
+def _drive(name: str, seed: int, n: int = 20, size=(1280, 720)):
+    """Render a drive, locate with exact boxes (mount given), map it; cached per session.
+
+    At the example rig's own 1280x720, for which issue 15 states its targets (20 pairs instead of
+    the benchmark's 40 to fit the suite: ~35 s a drive on a quiet machine). At half that size the
+    ranges are twice as noisy and the 3 cm RMS is not reached (docs/mapping.md: 1.2-5.6 cm on the
+    held-out 640x360 drives 70-75)."""
     from stereoloc.localisation import locate_pair
     from stereoloc.rectification import rectify
     from stereoloc.rig import ImageSize
@@ -241,16 +246,13 @@ def _drive(name: str, seed: int, n: int = 20, size=(640, 360)):
 # by the first author; 14 was then a tuning seed of the range scale σ (docs/mapping.md: judge seeds
 # 61-68; 70-75 after the silhouette fixes)
 DRIVE_CASES = [("level", 13), ("pitched-low-light", 14)]
-# Two targets of issue 15 that are NOT met (the issue stays open), kept as strict expected
-# failures with what was measured, so that a fix shows up as an XPASS that must be acted on:
-_RMS_NOT_MET = pytest.mark.xfail(strict=True, reason=(
-    "issue 15 open: RMS 3.55 cm > 3 cm on this 640x360 drive (3.38 before the silhouette fixes); one "
-    "tree seen only at 8.4-12 m is 12 cm off (1.9 sigma): a stereo fix at 11.3 m 35 cm off with a "
-    "range sigma of 8 cm pulls it; without that tree the RMS is 1.6 cm"))
+# A target of issue 15 that is NOT met (the issue stays open), kept as a strict expected failure
+# with what was measured, so that a fix shows up as an XPASS that must be acted on:
 _SIGMA_NOT_MET = pytest.mark.xfail(strict=True, reason=(
-    "issue 15 open: RMS err/sigma 0.647 < 0.7 on this short drive with the drive-wide scale term "
-    "(sigma_s 0.09 %, locate's measured part) that keeps long drives honest; 0.693 without it"))
-ACCURACY_CASES = [("level", 13), pytest.param("pitched-low-light", 14, marks=_RMS_NOT_MET)]
+    "issue 15 open: RMS err/sigma 0.54 < 0.7 on this short (20-pair, 6.3 m) level drive at 1280x720: "
+    "the map's sigma is too large here (0.647 at 640x360), while the pitched low-light drive gives "
+    "1.33 and the 40-pair judge drives 63/64 1.08/0.85"))
+ACCURACY_CASES = DRIVE_CASES
 SIGMA_CASES = [pytest.param("level", 13, marks=_SIGMA_NOT_MET), ("pitched-low-light", 14)]
 
 
