@@ -33,7 +33,7 @@ from ..board import Board
 from ..corners import CornerPair
 from ..errors import CalibrationError
 from ..rig import ImageSize
-from .solve import _N_DIST, Solution, _cv2, solve
+from .solve import _N_DIST, Solution, _cv2, _rt_T, solve
 from .uncertainty import _RICHER_MODEL, _params
 
 __all__ = ["BOW_MIN_MM", "BOW_SIGMAS", "MIN_VIEWS_FLATNESS", "BoardShape", "board_shape", "bow_from_sag"]
@@ -185,14 +185,6 @@ def _sag_fit(board: Board, corners: list, model: str, K, D, T_cam_board: list):
     return coef, cov
 
 
-def _T(rvec, tvec) -> np.ndarray:
-    cv2 = _cv2()
-    T = np.eye(4)
-    T[:3, :3] = cv2.Rodrigues(np.asarray(rvec, float).reshape(3))[0]
-    T[:3, 3] = np.asarray(tvec, float).reshape(3)
-    return T
-
-
 def _shift(a: Solution, b: Solution) -> dict[str, float]:
     cv2 = _cv2()
     pa, pb = _params(a), _params(b)
@@ -217,7 +209,7 @@ def board_shape(views: Sequence[CornerPair], board: Board, size: ImageSize, mode
     # start from the solution: its poses of the left camera, and through the rig the right's
     T_rl = np.eye(4)
     T_rl[:3, :3], T_rl[:3, 3] = sol.R, np.asarray(sol.T).reshape(3)
-    T_lb = [_T(sol.rvecs[i], sol.tvecs[i]) for i in keep]
+    T_lb = [_rt_T(sol.rvecs[i], sol.tvecs[i]) for i in keep]
     # k3 free too: a lens the simpler model leaves a little off must not pass for a bend
     fit_model = _RICHER_MODEL.get(model, model)
     fl = _sag_fit(board, [v.left for v in sub], fit_model, sol.K1, sol.D1, T_lb)
