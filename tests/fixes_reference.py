@@ -8,9 +8,11 @@ The inputs are stored too (tests/data/regression/: the first scene of benchmarks
 per rig as grey JPEG, quality 90, and its labelled boxes), not rendered anew: the renderer's
 floating point differs between CPUs (numpy and OpenCV pick SIMD kernels per machine: an
 AVX-512 machine and an AVX2 one give renders a few grey levels apart in places, and locate's
-values then move by up to ~2 %), while JPEG decoding (libjpeg-turbo, integer IDCT) and locate on
-the same pixels agree across machines to ~1e-13. The 1e-9 tolerance is that, with a wide margin,
-and still far below any change of behaviour.
+values then move by up to ~2 %). JPEG decoding (libjpeg-turbo's integer IDCT) gives the same
+pixels everywhere, and on the same pixels what can still differ between machines is the order of
+floating-point operations (SIMD reductions, LAPACK kernels): a few units in the last place, not
+yet measured on a second machine. The 1e-9 tolerance leaves a wide margin for that and is still
+far below any change of behaviour.
 
 The cases cover every code path of the stage: the four methods, ``ground="auto"``, jittered boxes,
 a wrong mount (the ground-ray check's pitch/roll/height model), no ground frame, and malformed

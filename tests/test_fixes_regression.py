@@ -2,7 +2,7 @@
 
 The comparison is exact for statuses, flags and every non-float; floats agree within a relative
 1e-9 (NaN equal to NaN): the inputs are stored images, so what is left between machines is the
-order of floating-point operations (~1e-13, see tests/fixes_reference.py). A change
+order of floating-point operations (see tests/fixes_reference.py). A change
 that moves results on purpose regenerates the reference (``python tests/fixes_reference.py
 --write``) and says why in its commit; a refactoring never does.
 
