@@ -158,7 +158,7 @@ def _run_pool(job, chunks, workers, on_done, retries):
     from concurrent.futures.process import BrokenProcessPool
 
     todo = list(chunks)
-    for attempt in range(retries + 1):
+    for _ in range(max(0, retries) + 1):
         done = set()
         try:
             for c, r in _pool_pass(job, todo, workers):
@@ -169,7 +169,7 @@ def _run_pool(job, chunks, workers, on_done, retries):
             return
         except BrokenProcessPool:
             todo = [c for c in todo if c.index not in done]
-    raise WorkerError(f"a worker process died {retries + 1} times, the last time with {len(todo)} "
+    raise WorkerError(f"a worker process died {max(0, retries) + 1} times, the last time with {len(todo)} "
                       f"chunks of {len(chunks)} left (first: items {_first_item(todo[0])}); "
                       "out of memory? try fewer --workers", field="workers")
 
