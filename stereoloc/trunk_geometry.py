@@ -247,16 +247,16 @@ def front_disparity(rect, geom: TrunkGeometry, d_body_px: float, central_frac: f
         return d_body_px, _NAN
     fx, fy, cx, cy = rect.fx_px, rect.fy_px, rect.cx_px, rect.cy_px
     yr = (geom.vc_px - cy) / fy
-    R = None
-    if ground is not None:
-        R = (ground.T_G_cam[:3, :3] @ rect.R1.T).tolist()
+    # rectified left frame -> G (R1 rotates the left camera frame into the rectified one)
+    R_G_rect = None if ground is None else (ground.T_G_cam[:3, :3] @ rect.R1.T).tolist()
 
     def horizontal(u):
         """(x, z) in G (or the rectified frame) of the rectified ray through (u, vc) of depth 1."""
         xr = (u - cx) / fx
-        if R is None:
+        if R_G_rect is None:
             return xr, 1.0
-        return (R[0][0] * xr + R[0][1] * yr + R[0][2], R[2][0] * xr + R[2][1] * yr + R[2][2])
+        (r00, r01, r02), _, (r20, r21, r22) = R_G_rect
+        return r00 * xr + r01 * yr + r02, r20 * xr + r21 * yr + r22
 
     xl, zl = horizontal(geom.ul_px)
     xr_, zr = horizontal(geom.ur_px)

@@ -207,13 +207,14 @@ def board_shape(views: Sequence[CornerPair], board: Board, size: ImageSize, mode
         return None
     sub = [views[i] for i in keep]
     # start from the solution: its poses of the left camera, and through the rig the right's
-    T_rl = np.eye(4)
-    T_rl[:3, :3], T_rl[:3, 3] = sol.R, np.asarray(sol.T).reshape(3)
-    T_lb = [_rt_T(sol.rvecs[i], sol.tvecs[i]) for i in keep]
+    T_right_left = np.eye(4)
+    T_right_left[:3, :3], T_right_left[:3, 3] = sol.R, np.asarray(sol.T).reshape(3)
+    T_left_board = [_rt_T(sol.rvecs[i], sol.tvecs[i]) for i in keep]
     # k3 free too: a lens the simpler model leaves a little off must not pass for a bend
     fit_model = _RICHER_MODEL.get(model, model)
-    fl = _sag_fit(board, [v.left for v in sub], fit_model, sol.K1, sol.D1, T_lb)
-    fr = _sag_fit(board, [v.right for v in sub], fit_model, sol.K2, sol.D2, [T_rl @ T for T in T_lb])
+    fl = _sag_fit(board, [v.left for v in sub], fit_model, sol.K1, sol.D1, T_left_board)
+    fr = _sag_fit(board, [v.right for v in sub], fit_model, sol.K2, sol.D2,
+                  [T_right_left @ T for T in T_left_board])
     obj = board.object_points()
     B, _ = _sag_basis(obj[:, :2])
     pts = obj.copy()

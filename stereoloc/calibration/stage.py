@@ -225,13 +225,14 @@ def calibrate_stereo(pairs: Sequence[CornerPair], board: Board, *, image_size: I
     shape = board_shape(active, board, size, model, sol) if jackknife else None
     std_board = {k: abs(v) for k, v in shape.shift.items()} if shape is not None else {}
     std = combine_std(std_solver, std_jk, std_model, std_board)
-    depth_pct = depth_std_pct(std, std_jk, float(sol.K1[0, 0]), float(np.linalg.norm(sol.T)))
+    baseline_m = float(np.linalg.norm(sol.T))
+    depth_pct = depth_std_pct(std, std_jk, float(sol.K1[0, 0]), baseline_m)
     verdict, reasons = _verdict(rms=sol.rms, epi=chk.epipolar_rms_px,
                                 sq_rel=chk.square_size_measured_m / board.square_size_m - 1.0,
                                 pairs=len(active), n_rejected=len(rejected), n_total=len(pairs),
                                 covs=(cov_l, cov_r), std=std, K1=sol.K1,
                                 depth=(depth_pct, depth_target_pct, DEPTH_CHECK_M),
-                                board=(shape, float(np.linalg.norm(sol.T))))
+                                board=(shape, baseline_m))
     rig = _rig(sol, model, size, board, chk, active, rejected, std, verdict, reasons, rms_l, rms_r)
     return StereoCalibration(
         rig=rig, board=board, image_size=size, distortion=model, model_selection=model_scores,

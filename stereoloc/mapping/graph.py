@@ -61,13 +61,13 @@ def range_scale_sigma(rig=None, *, locate_sigma: float = LOCATE_SCALE_SIGMA) -> 
     with both, the same in every pair of the drive. ``locate_sigma``: locate's own part.
     """
     parts = [float(locate_sigma)]
-    q = getattr(rig, "quality", None) if rig is not None else None
+    q = getattr(rig, "quality", None)
     std = dict(q.param_std) if q is not None and q.param_std else {}
-    for key, value in (("fx_left", rig.left.fx_px if rig is not None else None),
-                       ("baseline_m", rig.baseline_m if rig is not None else None)):
-        s = std.get(key)
-        if s is not None and value and math.isfinite(float(s)) and float(s) >= 0:
-            parts.append(float(s) / float(value))
+    if std:
+        for key, value in (("fx_left", rig.left.fx_px), ("baseline_m", rig.baseline_m)):
+            s = std.get(key)
+            if s is not None and value and math.isfinite(float(s)) and float(s) >= 0:
+                parts.append(float(s) / float(value))
     return float(math.sqrt(sum(p * p for p in parts)))
 
 

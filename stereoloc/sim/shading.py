@@ -273,14 +273,17 @@ def _bent_print(prims, jj: int, P: np.ndarray):
     return print_from_bent(Pb, prims.bend[jj])
 
 
-def _bent_rect_normals(prims, j: np.ndarray, P: np.ndarray, nn: np.ndarray) -> np.ndarray:
-    """``nn`` (N, 3) with the hits on bent rectangles given their surface's local normal."""
+def _bent_rect_normals(prims, j: np.ndarray, P: np.ndarray, nn: np.ndarray, print_xy=None) -> np.ndarray:
+    """``nn`` (N, 3) with the hits on bent rectangles given their surface's local normal; with
+    ``print_xy`` = (bx, by) (N,) arrays, those hits' print coordinates are written there too."""
     nn = nn.copy()
     for jj in np.unique(j):
         if prims.bent(int(jj)):
             m = j == jj
-            _, _, phi = _bent_print(prims, int(jj), P[m])
+            bx, by, phi = _bent_print(prims, int(jj), P[m])
             nn[m] = bent_normals(phi, prims.bend[jj]) @ prims.R[jj].T
+            if print_xy is not None:
+                print_xy[0][m], print_xy[1][m] = bx, by
     return nn
 
 
@@ -311,11 +314,7 @@ def _board_albedo(ctx, prims, j, P, D, t, dx, dy, dz, flat_idx, shape):
     if prims.bend is not None:
         # a bent board: the print coordinates are lengths along the surface, the footprint is
         # taken on the local tangent plane
-        nrm = _bent_rect_normals(prims, j, P, nrm)
-        for jj in np.unique(j):
-            if prims.bent(int(jj)):
-                m = j == jj
-                bx[m], by[m], _ = _bent_print(prims, int(jj), P[m])
+        nrm = _bent_rect_normals(prims, j, P, nrm, print_xy=(bx, by))
     dn = np.einsum("ij,ij->i", D, nrm)
     dn = np.where(np.abs(dn) < 1e-9, 1e-9, dn)
 
