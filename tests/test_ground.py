@@ -117,3 +117,26 @@ def test_renamed_ground_names_keep_their_old_spelling():
     rect = rectify(example_rig().scaled((320, 180)))
     disp = np.full((180, 320), 20.0, np.float32)
     assert np.array_equal(ground_points(rect, disp, step=3), ground_points(rect, disp, step_px=3))
+
+
+def test_weighted_least_squares_singular_designs():
+    """The ground check's small weighted least squares: a one-column design solved in scalars,
+    a singular one reported as None, and the chi-square falling back to lstsq's minimum-norm
+    fit (the same residuals) where the normal equations are singular."""
+    from stereoloc.ground import _wchi2, _wls
+
+    rng = np.random.default_rng(3)
+    X = np.column_stack([np.ones(6), rng.normal(size=6), rng.normal(size=6)])
+    y, w = rng.normal(size=6), rng.uniform(0.5, 2.0, 6)
+    b, C = _wls(X, w, y)
+    ref = np.linalg.lstsq(X * np.sqrt(w)[:, None], y * np.sqrt(w), rcond=None)[0]
+    np.testing.assert_allclose(b, ref, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(C, np.linalg.inv(X.T @ (X * w[:, None])), rtol=1e-10)
+    b1, C1 = _wls(X[:, :1], w, y)
+    assert b1[0] == pytest.approx(np.sum(w * y) / np.sum(w)) and C1[0, 0] == pytest.approx(1 / np.sum(w))
+    assert _wls(np.zeros((4, 1)), np.ones(4), np.ones(4)) is None
+    twin = np.column_stack([X[:, 1], X[:, 1], X[:, 1]])          # rank 1: singular normal matrix
+    assert _wls(twin, w, y) is None
+    m = np.ones(6, bool)
+    e = y - X[:, 1] * (np.sum(w * X[:, 1] * y) / np.sum(w * X[:, 1] ** 2))
+    assert _wchi2(twin, y, 1.0 / w, m) == pytest.approx(float(e @ (w * e)), rel=1e-9)
