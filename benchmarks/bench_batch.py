@@ -16,8 +16,10 @@ taken out: every configuration also runs on a small folder of ``N_SMALL`` pairs,
 cost is ``(T(N) - T(N_SMALL)) / (N - N_SMALL)``; medians of repeats (wall-clock: this measures
 throughput on the machine as it is; the CPU time of all the processes involved -- locate, its
 worker pool, the Dask workers -- is shown beside it, a cost that other jobs on a shared machine
-inflate less). The distance errors of match and naive on the same pairs
-(trunks 3-9 m) show they are compared at their accuracy, and every match configuration's CSV is
+inflate less); the ratios are also given run by run (a configuration over the default workers of
+the same interleaved run), which a slow phase of a shared machine biases less. Every locate process
+runs in the environment the benchmark started with (a Dask nanny changes its parent's). The
+distance errors of match and naive on the same pairs (trunks 3-9 m) show they are compared at their accuracy, and every match configuration's CSV is
 checked byte for byte against the plain in-process path (np.fromfile + cv2.imdecode grey,
 read_boxes, locate_pair, the same writer). A table of JPEG decoders (CPU per image, and whether
 their pixels are OpenCV grey's) shows what decoding costs and what another decoder would save,
@@ -84,6 +86,12 @@ def _self_cpu_s() -> float:
     return ru.ru_utime + ru.ru_stime
 
 
+#: The environment as this benchmark found it. A Dask nanny updates its *parent's* ``os.environ``
+#: with ``distributed.nanny.pre-spawn-environ`` (MALLOC_TRIM_THRESHOLD_, OMP_NUM_THREADS, ...)
+#: when it starts a worker; every locate process runs in this copy instead, as a user's shell would.
+ENV0 = dict(os.environ)
+
+
 def run_locate(folder: Path, rig: Path, out: Path, extra, client=None) -> tuple[float, float]:
     """(wall-clock s, CPU s) of one locate process: its own, its worker pool's (spawned children,
     joined) and, with ``client``, the Dask workers'."""
@@ -91,7 +99,7 @@ def run_locate(folder: Path, rig: Path, out: Path, extra, client=None) -> tuple[
 
     cmd = [sys.executable, "-m", "stereoloc", "locate", "--rig", str(rig), "--pairs", str(folder / "img"),
            "--boxes", str(folder / "boxes"), "-o", str(out), "--no-progress", *extra]
-    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    env = dict(ENV0, PYTHONPATH=str(ROOT) + os.pathsep + ENV0.get("PYTHONPATH", ""))
     w0 = _worker_cpu_s(client)
     ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
@@ -227,7 +235,7 @@ def main(argv=None) -> int:
     ap.add_argument("--pairs", type=int, default=None, help="pairs in the big folder (default 96)")
     args = ap.parse_args(argv)
     n_big = args.pairs or (64 if args.quick else 96)
-    repeats = 1 if args.quick else 3
+    repeats = 1 if args.quick else 5
     n_scenes = 2 if args.quick else 4
 
     from distributed import LocalCluster
@@ -299,6 +307,16 @@ def main(argv=None) -> int:
     dask = per[dask_name]
     ratio, scaling, dask_rel = naive / two, one / two, dask / two - 1
 
+    def per_round(a, b):
+        """a's per-pair cost over b's, run by run (each run's configurations ran minutes apart at
+        most, so a slow phase of the machine hits both): median and range."""
+        r = [((times[a]["big"][i] - times[a]["small"][i]) / (times[b]["big"][i] - times[b]["small"][i]))
+             for i in range(repeats)]
+        return statistics.median(r), min(r), max(r)
+
+    dask_round = per_round(dask_name, "match, default workers")
+    scaling_round = per_round("match, --workers 1", "match, default workers")
+
     def ok(b):
         return "met" if b else "NOT met"
 
@@ -326,10 +344,13 @@ def main(argv=None) -> int:
               f"({acc_naive[1]}/{acc_naive[2]} ok); in CPU time per pair (all processes; other "
               f"jobs inflate it less than wall-clock): {cpu_naive / per_cpu['match, default workers']:.1f}x",
               f"- default workers vs --workers 1: **{scaling:.2f}x** throughput (target >= "
-              f"{TARGET_SCALING:g}x: {ok(scaling >= TARGET_SCALING)})",
+              f"{TARGET_SCALING:g}x: {ok(scaling >= TARGET_SCALING)}); run by run: median "
+              f"{scaling_round[0]:.2f}x, {scaling_round[1]:.2f}-{scaling_round[2]:.2f}x",
               f"- local Dask cluster vs default workers: **{100 * dask_rel:+.1f} %** per-pair cost "
               f"(target within {100 * TARGET_DASK:.0f} %: {ok(dask_rel <= TARGET_DASK)}); in CPU time "
-              f"per pair {100 * (per_cpu[dask_name] / per_cpu['match, default workers'] - 1):+.1f} %",
+              f"per pair {100 * (per_cpu[dask_name] / per_cpu['match, default workers'] - 1):+.1f} %; run by "
+              f"run: median {100 * (dask_round[0] - 1):+.1f} %, {100 * (dask_round[1] - 1):+.1f} to "
+              f"{100 * (dask_round[2] - 1):+.1f} %",
               "- rows of every match configuration byte-identical to the plain in-process path "
               "(np.fromfile + cv2.imdecode grey, read_boxes, locate_pair, the same CSV writer): "
               + ", ".join(f"{k}: {'yes' if v else 'NO'}" for k, v in identical.items())]

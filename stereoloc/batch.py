@@ -20,7 +20,9 @@ All three yield ``(chunk, result)`` as chunks complete (the caller restores the 
 ``chunk.index``). Nothing here schedules work by hand: the pool or the Dask scheduler does.
 
 :func:`compute_threads` and :func:`set_compute_threads` size OpenCV's own thread pool so that
-``workers`` processes do not oversubscribe the cores.
+``workers`` processes do not oversubscribe the cores; :func:`prepare_process` (called by the jobs
+in every worker) also undoes what a Dask nanny's environment does to the memory allocator
+(:func:`keep_freed_memory`).
 """
 from __future__ import annotations
 
@@ -32,7 +34,7 @@ from typing import Callable, Iterator, Sequence
 from .errors import ValidationError, WorkerError
 
 __all__ = ["Chunk", "make_chunks", "default_workers", "compute_threads", "set_compute_threads",
-           "run_chunks", "DEFAULT_CHUNK_SIZE"]
+           "keep_freed_memory", "prepare_process", "run_chunks", "DEFAULT_CHUNK_SIZE"]
 
 #: Items per chunk. At ~15 ms a pair a chunk is ~0.12 s of work: Dask's ~1 ms per task is about
 #: 1 %, and 96 pairs make 12 tasks, so a slow worker holds up the end of a run by one small chunk.
@@ -100,8 +102,48 @@ def set_compute_threads(n: int) -> None:
         cv2.setNumThreads(int(n))
 
 
-def _init_worker(threads: int) -> None:
+#: glibc's own ceiling of its dynamic mmap threshold on 64-bit systems (32 MiB), and twice that for
+#: the trim threshold: what glibc settles at by itself when no threshold is set.
+_MMAP_THRESHOLD, _TRIM_THRESHOLD = 32 << 20, 64 << 20
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3          # mallopt parameters (malloc.h)
+_ALLOCATOR_SET = False
+
+
+def keep_freed_memory() -> bool:
+    """Let glibc's allocator reuse freed memory for the next pair, in a process started with a
+    malloc threshold in its environment; True when it changed something.
+
+    A Dask nanny starts every worker with ``MALLOC_TRIM_THRESHOLD_=65536``
+    (``distributed.nanny.pre-spawn-environ``, to give memory back to the system sooner). Setting any
+    threshold switches off glibc's dynamic mmap threshold, so every array above 128 KiB (an image, a
+    disparity block) is a new ``mmap`` whose pages fault in again, pair after pair: measured on a
+    1280x720 batch, ~1,070 page faults a pair in a Dask worker against ~400 in a pool worker, ~5
+    after this call. Here the thresholds are set to the values glibc settles at by itself. A
+    no-op without the environment variable, or off glibc (``mallopt`` missing)."""
+    global _ALLOCATOR_SET
+    if _ALLOCATOR_SET or not any(k in os.environ for k in ("MALLOC_TRIM_THRESHOLD_", "MALLOC_MMAP_THRESHOLD_")):
+        return False
+    _ALLOCATOR_SET = True
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    ok = [mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD), mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD)]
+    return all(ok)
+
+
+def prepare_process(threads: int) -> None:
+    """What a worker does before its first chunk (and cheaply before every later one): OpenCV's
+    thread count, and :func:`keep_freed_memory`."""
     set_compute_threads(threads)
+    keep_freed_memory()
+
+
+def _init_worker(threads: int) -> None:
+    prepare_process(threads)
 
 
 def _check(workers, scheduler):

@@ -152,6 +152,45 @@ def test_workers_that_keep_dying_end_in_one_line_error():
     assert "died 2 times" in msg and "\n" not in msg and "--workers" in msg
 
 
+_ALLOC_PROBE = """
+import resource, sys
+import numpy as np
+from stereoloc.batch import keep_freed_memory
+changed = keep_freed_memory() if sys.argv[1] == "keep" else None
+for _ in range(3):                                 # glibc settles its thresholds on the first frees
+    np.ones((720, 1280), np.uint8).sum()
+f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(50):                                # a 1280x720 grey image, 50 times
+    np.ones((720, 1280), np.uint8).sum()
+print(changed, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0)
+"""
+
+
+def _alloc_faults(mode, env):
+    r = subprocess.run([sys.executable, "-c", _ALLOC_PROBE, mode], env=env, capture_output=True, text=True,
+                       check=True)
+    changed, faults = r.stdout.split()
+    return changed, int(faults)
+
+
+def test_keep_freed_memory_undoes_a_dask_nannys_malloc_threshold():
+    """A Dask nanny starts workers with MALLOC_TRIM_THRESHOLD_=65536, which fixes glibc's mmap
+    threshold at 128 KiB: every 1280x720 image is then a fresh mmap whose 225 pages fault in again.
+    keep_freed_memory() restores the reuse; without the variable it changes nothing."""
+    if not sys.platform.startswith("linux"):
+        pytest.skip("glibc's mallopt: Linux only")
+    base = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
+    nanny = dict(base, MALLOC_TRIM_THRESHOLD_="65536")
+    changed, faults_fixed = _alloc_faults("plain", nanny)
+    assert faults_fixed >= 50 * 200                 # the cost: every image faults in again
+    changed, faults_kept = _alloc_faults("keep", nanny)
+    assert changed == "True"
+    assert faults_kept < faults_fixed / 20
+    changed, faults_default = _alloc_faults("keep", base)
+    assert changed == "False"                          # glibc's dynamic thresholds left alone
+    assert faults_default < faults_fixed / 20
+
+
 def test_run_chunks_rejects_bad_workers():
     from stereoloc.batch import make_chunks, run_chunks
     from stereoloc.errors import ValidationError

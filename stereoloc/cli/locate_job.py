@@ -110,10 +110,10 @@ class LocateJob:
         return read_image(lp, grayscale=self.grey), read_image(rp, grayscale=self.grey), Path(lp)
 
     def __call__(self, chunk) -> ChunkOutcome:
-        from ..batch import set_compute_threads
+        from ..batch import prepare_process
         from ..errors import StereolocError
 
-        set_compute_threads(self.threads)
+        prepare_process(self.threads)
         rect, det = self._state()
         box_dir = self._box_dir()
         fixes, failures = [], []
