@@ -233,9 +233,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer pairs and repeats (smoke run)")
     ap.add_argument("--pairs", type=int, default=None, help="pairs in the big folder (default 96)")
+    ap.add_argument("--repeats", type=int, default=None, help="interleaved runs (default 5; 1 with --quick)")
     args = ap.parse_args(argv)
     n_big = args.pairs or (64 if args.quick else 96)
-    repeats = 1 if args.quick else 5
+    repeats = args.repeats or (1 if args.quick else 5)
     n_scenes = 2 if args.quick else 4
 
     from distributed import LocalCluster
@@ -281,6 +282,7 @@ def main(argv=None) -> int:
                                                  client if "--scheduler" in extra else None)
                         times[name][size].append(wall)
                         cpu[name][size].append(cpu_s)
+                        print(f"  {name}, {size}: {wall:.2f} s wall, {cpu_s:.2f} s CPU", file=sys.stderr, flush=True)
                     big_csv = tmp / f"out-big-{list(configs).index(name)}.csv"
                     if name.startswith("naive"):
                         acc_naive = errors(big_csv, truth)

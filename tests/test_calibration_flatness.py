@@ -135,3 +135,29 @@ def test_a_flat_board_keeps_its_sigmas():
     assert cal.param_std_board == {}
     assert not any("not flat" in r for r in cal.reasons)
     assert max(_errors_and_z(cal, rig).values()) <= COVER_SIGMAS
+
+
+def test_a_bent_solve_that_fits_worse_is_not_trusted(monkeypatch):
+    """The bend's term comes from re-solving on the measured bent board; a re-solve that fits the
+    views worse than the flat one (it diverged) must not become a standard deviation."""
+    import dataclasses
+
+    from stereoloc.calibration import flatness
+    from stereoloc.calibration.quality import _board_reason
+
+    real = flatness.solve
+    trusted = _shape(STRONG_BOW_MM)
+    assert trusted.bent and trusted.shift and not trusted.bent_solve_rejected
+    assert trusted.rms_bent_px < trusted.rms_flat_px
+
+    def diverged(*a, points_board=None, **kw):
+        sol = real(*a, points_board=points_board, **kw)
+        return sol if points_board is None else dataclasses.replace(sol, rms=sol.rms + 5.0)
+
+    monkeypatch.setattr(flatness, "solve", diverged)
+    shape = _shape(STRONG_BOW_MM)
+    assert shape.bent and shape.bent_solve_rejected and shape.shift == {}
+    assert shape.rms_bent_px > shape.rms_flat_px
+    text = _board_reason(shape, fx_px=520.0, baseline_m=0.06)
+    assert "the board is not flat" in text and "fitted the views worse" in text
+    assert "glue the print flat" in text

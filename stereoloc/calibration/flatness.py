@@ -17,7 +17,10 @@ When both cameras see a bow of the same sign, larger than :data:`BOW_SIGMAS` of 
 deviation and than :data:`BOW_MIN_MM`, the board is not flat: the stereo solve is repeated on
 the bent board (the two cameras' sags averaged), the difference of every parameter from the
 flat-board solve is a systematic term (added in quadrature to the standard deviations, as the
-lens-model term is), and the verdict says so and what to do.
+lens-model term is), and the verdict says so and what to do. That term is trusted only when the
+bent-board solve fits the views better than the flat one (a lower stereo reprojection RMS): a solve
+that diverged (seen once on 20 views of a 9x6 board bowed 0.25 mm) would otherwise turn its own
+failure into standard deviations many times the parameters' real error.
 
 Chessboards only (the method needs every corner in every view); views with a corner missing
 are left out of the check.
@@ -58,8 +61,11 @@ class BoardShape:
         board frame, m
     shift : parameter -> its value solved on the bent board minus on the flat board
         (``fx_left`` .. ``cy_right`` px, ``baseline_m``, ``rotation_deg`` the angle between the
-        two rotations); empty when the board is flat
+        two rotations); empty when the board is flat, or when the bent-board solve did not fit
+        the views better than the flat one
     n_views : views the check used
+    rms_flat_px, rms_bent_px : stereo reprojection RMS of the flat- and the bent-board solve on
+        those views (NaN when the board is flat or a solve failed)
     """
 
     bow_left_mm: float
@@ -68,6 +74,8 @@ class BoardShape:
     points_board: np.ndarray
     n_views: int
     shift: dict[str, float] = field(default_factory=dict)
+    rms_flat_px: float = float("nan")
+    rms_bent_px: float = float("nan")
 
     @property
     def bow_mm(self) -> float:
@@ -77,6 +85,12 @@ class BoardShape:
         if not (np.isfinite(a) and np.isfinite(b)) or a * b <= 0:
             return 0.0
         return float(np.sign(a) * min(abs(a), abs(b)))
+
+    @property
+    def bent_solve_rejected(self) -> bool:
+        """The board is bent but solving on its measured shape did not fit the views better, so
+        the bend's effect on the parameters is not known (and not in the sigmas)."""
+        return self.bent and not self.shift
 
     @property
     def bent(self) -> bool:
@@ -197,7 +211,8 @@ def board_shape(views: Sequence[CornerPair], board: Board, size: ImageSize, mode
                 sol: Solution) -> BoardShape | None:
     """The board's shape from the views ``sol`` was solved from (chessboards; every corner in both
     images); None when there are fewer than :data:`MIN_VIEWS_FLATNESS` such views or a solve
-    fails. ``shift`` is filled when the board is not flat (:attr:`BoardShape.bent`)."""
+    fails. ``shift`` is filled when the board is not flat (:attr:`BoardShape.bent`) and the
+    bent-board solve fits the views better than the flat one."""
     if board.kind != "chessboard":
         return None
     n = board.n_corners
@@ -227,5 +242,8 @@ def board_shape(views: Sequence[CornerPair], board: Board, size: ImageSize, mode
         flat = sol if len(sub) == len(views) else solve(sub, board, size, model)
         bent = solve(sub, board, size, model, points_board=pts)
     except CalibrationError:
+        return shape
+    shape = replace(shape, rms_flat_px=float(flat.rms), rms_bent_px=float(bent.rms))
+    if not bent.rms < flat.rms:
         return shape
     return replace(shape, shift=_shift(bent, flat))

@@ -203,6 +203,10 @@ def _board_reason(shape, fx_px: float, baseline_m: float) -> str:
         text += (f"; modelling the bend moves the focal length by {f_pct:.2f} %, the principal point by "
                  f"{pp:.1f} px, the baseline by {100 * abs(sh['baseline_m']) / baseline_m:.2f} % and the rotation "
                  f"by {sh['rotation_deg']:.3f} deg, which the standard deviations include")
+    elif np.isfinite(shape.rms_bent_px):
+        text += (f"; solving on the bent board fitted the views worse ({shape.rms_bent_px:.2f} px RMS against "
+                 f"{shape.rms_flat_px:.2f} px flat), so what the bend does to the parameters is not known and not "
+                 "in the standard deviations")
     return text + (": glue the print flat on something rigid (float glass, an aluminium or dibond plate) and "
                    "take the views again")
 

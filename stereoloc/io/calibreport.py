@@ -103,7 +103,7 @@ def _board_shape_dict(shape) -> dict[str, Any] | None:
         return None
     return {"bow_mm": shape.bow_mm, "bow_left_mm": shape.bow_left_mm, "bow_right_mm": shape.bow_right_mm,
             "bow_std_mm": shape.bow_std_mm, "not_flat": bool(shape.bent), "views": shape.n_views,
-            "shift": dict(shape.shift)}
+            "shift": dict(shape.shift), "rms_flat_px": shape.rms_flat_px, "rms_bent_px": shape.rms_bent_px}
 
 
 def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
