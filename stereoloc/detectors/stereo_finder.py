@@ -42,7 +42,7 @@ import numpy as np
 
 from ..detection import Detection
 from ..errors import DetectorError, LocalisationError, ValidationError
-from .trunk_candidates import (ColumnGray, column_gray, column_runs, evaluate, expected_rows, merge_narrow,
+from .trunk_candidates import (ColumnGray, column_gray, column_runs, expected_rows, merge_narrow, split_run,
                                suppress_overlaps)
 
 __all__ = ["StereoFinderConfig", "FoundTrunk", "FinderResult", "find_trunks", "StereoTrunkFinder"]
@@ -367,8 +367,9 @@ def _band_candidates(uB, vB, dB, hB, rect, cfg, preset, cols, rl, rr, rejected: 
             continue
         # a cluster can hold several trunks bridged by stray disparities: split it into runs of
         # columns that are filled over the band's height at one disparity
-        for idx in column_runs(idx_all, uB, dB, rect, cfg, s):
-            c = evaluate(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray)
+        # ... and a run into the trunks of a row SGBM put at one disparity (split_run)
+        for idx, c in [p for run in column_runs(idx_all, uB, dB, rect, cfg, s)
+                       for p in split_run(run, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray)]:
             if diagnostics is not None:
                 diagnostics.append({k: v for k, v in c.items() if k != "v_band"})
             if c["reason"] != "trunk":

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .patch_disparity import central_disparity, column_profile, robust_sigma, split_columns, STEP_SIGMAS
+
 #: Gaps (m) between well-filled columns that do not split a trunk in two.
 MAX_GAP_M = 0.10
 #: A change of disparity larger than this many disparity bins (or 6 % of the disparity) between
@@ -170,10 +172,13 @@ def _refine_disparity(canvas: "ColumnGray", u_left, u_right, v0, v1, d0):
     return float(shifts[k] + np.clip(dk, -0.5, 0.5) * REFINE_STEP_PX)
 
 
-def evaluate(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray, *, min_fill=True) -> dict:
+def evaluate(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray, *, min_fill=True,
+             cut=(False, False)) -> dict:
     """Measure one run of columns as a trunk candidate; ``reason`` says whether it is one.
     ``min_fill=False`` (two silhouette edges of one trunk) scores the fill over the edges'
-    columns only: the face between them has no points by construction."""
+    columns only: the face between them has no points by construction. ``cut``: whether the
+    left / right end is a cut of :func:`split_run` (an occlusion edge found on the per-column
+    disparities, not a SGBM-widened silhouette: no half-block correction there)."""
     lo, hi = cfg.band_m
     uc, vc, dc, hc = uB[idx], vB[idx], dB[idx], hB[idx]
     sl = np.clip(((hc - lo) / (hi - lo) * n_slices).astype(int), 0, n_slices - 1)
@@ -183,8 +188,8 @@ def evaluate(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray, *,
     upper = sl >= n_slices // 2
     d_med = float(np.median(dc[upper])) if upper.sum() >= 5 else float(np.median(dc))
     Z = float(rect.depth_from_disparity(d_med))
-    u_left = float(uc.min()) + block_fat_px
-    u_right = float(uc.max()) + (s - 1) - block_fat_px
+    u_left = float(uc.min()) + (0.0 if cut[0] else block_fat_px)
+    u_right = float(uc.max()) + (s - 1) - (0.0 if cut[1] else block_fat_px)
     if u_right < u_left:
         u_left = u_right = 0.5 * (u_left + u_right)
     uL, uR = _refine_edges(gray, u_left, u_right, float(vc.min()), float(vc.max()),
@@ -192,9 +197,15 @@ def evaluate(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray, *,
     if uR - uL >= 0.6 * (u_right - u_left):       # a step inside the trunk is not its edge
         u_left, u_right = uL, uR
     # SGBM's sub-pixel disparities lock onto whole pixels (a third of a pixel at 3 px is 10 % of
-    # the depth on a small-baseline rig): re-measure on the trunk's own patch
+    # the depth on a small-baseline rig): re-measure on the images, column by column, and take
+    # the median of the columns whose patch lies inside the trunk (one patch over the whole
+    # width mixes in the background at the silhouette); one patch when no column is measured
     v_up = vc[upper] if upper.sum() >= 5 else vc
-    d_ref = _refine_disparity(gray, u_left, u_right, float(v_up.min()), float(v_up.max()), d_med)
+    half = int(round(block_fat_px))
+    prof = column_profile(gray, u_left, u_right, float(v_up.min()), float(v_up.max()), d_med, half)
+    d_ref = central_disparity(prof, u_left, u_right, half)
+    if d_ref is None:
+        d_ref = _refine_disparity(gray, u_left, u_right, float(v_up.min()), float(v_up.max()), d_med)
     if d_ref is not None:
         d_med = d_ref
         Z = float(rect.depth_from_disparity(d_med))
@@ -220,6 +231,58 @@ def evaluate(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray, *,
     return dict(u_left=u_left, u_right=u_right, d=d_med, Z=Z, diameter=diameter, coverage=coverage,
                 fill=min(fill, 1.0), n=int(idx.size), score=score, v_band=float(np.median(vc)),
                 reason=reason)
+
+
+def split_run(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray) -> list[tuple]:
+    """One run of columns (:func:`column_runs`) measured as one or more candidates, as
+    ``(point indices, candidate)`` pairs.
+
+    Its columns' disparities re-measured on the images (:func:`column_profile`) are cut where
+    they step (:func:`split_columns`): two trunks of a row, the nearer hiding part of the
+    farther, that SGBM rounds to one disparity. A cut whose pieces come out at one disparity
+    once measured (each piece's central median) is undone."""
+    lo, hi = cfg.band_m
+    uc, hc = uB[idx], hB[idx]
+    upper = hc >= 0.5 * (lo + hi)
+    v_up = vB[idx][upper] if upper.sum() >= 5 else vB[idx]
+    d0 = float(np.median(dB[idx]))
+    half = int(round(block_fat_px))
+    u_a, u_b = float(uc.min()), float(uc.max()) + (s - 1)
+    prof = column_profile(gray, u_a, u_b, float(v_up.min()), float(v_up.max()), d0, half)
+    fB, fx, doffs = rect.fB_px_m, rect.fx_px, rect.doffs_px
+
+    def min_width_px(d):              # the thinnest trunk at disparity d
+        return cfg.diameter_m[0] * fx * (d + doffs) / fB
+
+    def relief_px(d, width_px):       # centre-to-edge disparity of one cylinder that wide
+        Z = fB / (d + doffs)
+        r = 0.5 * width_px * Z / fx
+        return (d + doffs) * r / max(Z - r, 1e-6)
+
+    cuts = split_columns(prof, min_width_px, relief_px)
+    edges = [-np.inf] + cuts + [np.inf]
+
+    def measure(b0, b1):
+        """The points between edges b0 and b1, measured (ends at a cut not widened)."""
+        m = idx[(uc > edges[b0]) & (uc < edges[b1])]
+        return b0, b1, m, evaluate(m, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray,
+                                   cut=(b0 > 0, b1 < len(edges) - 1))
+
+    out = [p for p in (measure(i, i + 1) for i in range(len(edges) - 1)) if p[2].size >= 10]
+    # undo a cut whose two sides are one trunk once measured: their central disparities agree
+    # within their standard errors or within one cylinder's relief over both
+    k = 0
+    while k < len(out) - 1:
+        (a0, a1, _, a), (b0, b1, _, b) = out[k], out[k + 1]
+        if a1 == b0:
+            da, db = prof.valid(a["u_left"], a["u_right"]), prof.valid(b["u_left"], b["u_right"])
+            se = robust_sigma(da, db) * np.sqrt(1.0 / max(da.size, 1) + 1.0 / max(db.size, 1))
+            same = max(STEP_SIGMAS * se, relief_px(max(a["d"], b["d"]), b["u_right"] - a["u_left"] + 1.0))
+            if abs(a["d"] - b["d"]) <= same:
+                out[k:k + 2] = [measure(a0, b1)]
+                continue
+        k += 1
+    return [(m, c) for _, _, m, c in out]
 
 
 def merge_narrow(narrow, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray):
