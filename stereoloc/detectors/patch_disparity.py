@@ -129,12 +129,14 @@ def central_disparity(profile: ColumnProfile, u_left: float, u_right: float, hal
     return float(np.median(inside)) if inside.size else None
 
 
-def split_columns(profile: ColumnProfile, min_width_px, relief_px) -> list[float]:
+def split_columns(profile: ColumnProfile, min_width_px, relief_px, half_px: int) -> list[float]:
     """Rectified columns where a run of columns holds two structures at different depths.
 
     A cut between columns k and k + 1 needs, on either side, a piece at least
-    ``min_width_px(d)`` columns wide (the thinnest trunk at the piece's disparity ``d``) with
-    two measured columns, and a difference of the pieces' median disparities above
+    ``min_width_px(d)`` columns wide (the thinnest trunk at the piece's disparity ``d``) besides
+    ``half_px`` columns at each of its ends (where the patches straddle a cut, or SGBM widened
+    the run by half a block: a piece made of those is the neighbour's edge), with two measured
+    columns, and a difference of the pieces' median disparities above
     :data:`STEP_SIGMAS` robust standard deviations of the columns about their piece's median
     (pooled over both pieces) and above
     ``relief_px(d, width_px)`` (what one cylinder as wide as the run varies from its centre to
@@ -152,7 +154,7 @@ def split_columns(profile: ColumnProfile, min_width_px, relief_px) -> list[float
         if a.size < 2 or b.size < 2:
             continue
         ma, mb = float(np.median(a)), float(np.median(b))
-        if k + 1 < min_width_px(ma) or u.size - k - 1 < min_width_px(mb):
+        if k + 1 - 2 * half_px < min_width_px(ma) or u.size - k - 1 - 2 * half_px < min_width_px(mb):
             continue
         step = abs(ma - mb)
         sigma = robust_sigma(a, b)
@@ -164,4 +166,5 @@ def split_columns(profile: ColumnProfile, min_width_px, relief_px) -> list[float
     cut = 0.5 * (u[best] + u[best + 1])
     left = ColumnProfile(u[:best + 1], d[:best + 1])
     right = ColumnProfile(u[best + 1:], d[best + 1:])
-    return split_columns(left, min_width_px, relief_px) + [cut] + split_columns(right, min_width_px, relief_px)
+    return (split_columns(left, min_width_px, relief_px, half_px) + [cut]
+            + split_columns(right, min_width_px, relief_px, half_px))

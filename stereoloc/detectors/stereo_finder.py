@@ -311,7 +311,7 @@ def find_trunks(rig, left_bgr: np.ndarray, right_bgr: np.ndarray, config: Stereo
         return FinderResult((), ground, 0, (), tuple(flags))
 
     cands = _band_candidates(uB, vB, dB, hB, rect, cfg, preset, (u0, u1), rl, rr, rejected, diagnostics)
-    cands = suppress_overlaps(cands)
+    cands = suppress_overlaps(cands, rect, cfg, (preset.block_size - 1) // 2, rejected)
     trunks = []
     for c in cands:
         t = _trunk_from_candidate(c, rect, ground, cfg, p_G, h, u, d, s)

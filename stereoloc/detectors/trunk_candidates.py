@@ -259,7 +259,7 @@ def split_run(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray) -
         r = 0.5 * width_px * Z / fx
         return (d + doffs) * r / max(Z - r, 1e-6)
 
-    cuts = split_columns(prof, min_width_px, relief_px)
+    cuts = split_columns(prof, min_width_px, relief_px, half)
     edges = [-np.inf] + cuts + [np.inf]
 
     def measure(b0, b1):
@@ -308,9 +308,16 @@ def merge_narrow(narrow, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, g
     return out
 
 
-def suppress_overlaps(cands):
+def suppress_overlaps(cands, rect=None, cfg=None, half_px: int = 0, rejected: dict | None = None):
     """Of clusters that share columns at nearly the same depth keep the best (a trunk split in
-    two by a gap in its disparities)."""
+    two by a gap in its disparities); then drop a candidate the nearer ones hide.
+
+    A farther candidate is seen only in its columns outside the nearer candidates' and outside
+    the ``half_px`` columns beside them (where SGBM widens the nearer trunk and a patch
+    straddles its edge): when that is narrower than the thinnest trunk (``cfg.diameter_m[0]``
+    at its disparity) it is the nearer trunk's edge measured again, not a trunk of its own.
+    Without ``rect`` and ``cfg`` only the first rule applies. Hidden ones are counted in
+    ``rejected["hidden"]``."""
     cands = sorted(cands, key=lambda c: -c["score"])
     kept = []
     for c in cands:
@@ -322,4 +329,18 @@ def suppress_overlaps(cands):
                 break
         if not clash:
             kept.append(c)
-    return kept
+    if rect is None or cfg is None:
+        return kept
+    out = []
+    for c in sorted(kept, key=lambda c: c["Z"]):
+        cols = np.arange(np.ceil(c["u_left"]), np.floor(c["u_right"]) + 1)
+        seen = np.ones(cols.size, bool)
+        for k in out:
+            seen &= (cols < k["u_left"] - half_px) | (cols > k["u_right"] + half_px)
+        need = cfg.diameter_m[0] * rect.fx_px * (c["d"] + rect.doffs_px) / rect.fB_px_m
+        if seen.sum() < need:
+            if rejected is not None:
+                rejected["hidden"] = rejected.get("hidden", 0) + 1
+            continue
+        out.append(c)
+    return out
