@@ -1,15 +1,17 @@
 #!/usr/bin/env python3
 """Spread over seeds and looks: the stereo trunk finder and locate with exact boxes.
 
-    .venv/bin/python benchmarks/bench_spread.py [--seeds 6] [--quick]
+    .venv/bin/python benchmarks/bench_spread.py [--seeds 6] [--first-seed 200] [--rigs example,cheap] [--quick]
 
 For both test rigs (the example 1280x720 rig and the cheap 640x480 6 cm rig of sim/rigs.py),
 renders orchard pairs with random camera poses (height 0.6-1.3 m, pitch -2..8 deg, roll +-3,
 yaw +-6, offset +-0.4 m) from seeds 200, 201, ... (held out: the finder was tuned on seeds
-100-105), each once with the default look and once with ``look_from_name("random", seed)``.
+100-111 and looked at on 300-305; ``--first-seed`` picks others), each once with the default
+look and once with ``look_from_name("random", seed)``.
 Per scene it reports, over the labelled trunks within 9 m:
 
-- finder: recall (an ``ok`` row of locate_pair on the finder's boxes whose ground position is
+- finder: recall (an ``ok`` row of locate_pair on the finder's boxes, with the options the CLI
+  uses for them (:func:`finder_locate_options`), whose ground position is
   within 0.3 m of the trunk's front contact point), precision of the ``ok`` rows (within 0.3 m
   of some trunk: the issue's figure, only ``ok`` rows have a ground position) and, stricter, of
   all rows (a row that is not ``ok`` placed at the finder's own estimate), mean distance error
@@ -59,6 +61,16 @@ def render(rig_name, seed, look_name):
     return render_pair(rig_by_name(rig_name), scene, pose_for(seed), seed=seed, look=look)
 
 
+def finder_locate_options():
+    """locate's options for the finder's boxes as ``stereoloc locate/map --detector stereo`` run
+    them (cli/locate_job.py): no ground-ray fallback for boxes whose bottom is the finder's own
+    depth estimate."""
+    from stereoloc.detectors.stereo_finder import StereoTrunkFinder
+    from stereoloc.localisation import LocateOptions
+
+    return LocateOptions(ground_ray_fallback=not StereoTrunkFinder.box_bottom_from_depth)
+
+
 def score_scene(pair):
     from stereoloc.detectors.stereo_finder import find_trunks
     from stereoloc.localisation import locate_pair
@@ -68,7 +80,7 @@ def score_scene(pair):
     tz = np.array([t.z_m for t in truth])
     want = [j for j, t in enumerate(truth) if t.labelled and t.distance_m <= RANGE_M]
     res = find_trunks(pair.rig, pair.left, pair.right)
-    fixes = locate_pair(pair.rig, pair.left, pair.right, [t.box for t in res.trunks])
+    fixes = locate_pair(pair.rig, pair.left, pair.right, [t.box for t in res.trunks], options=finder_locate_options())
     hit, real, errs, n_ok, real_ok, own_hit = set(), 0, [], 0, 0, set()
     for t, f in zip(res.trunks, fixes):
         x, z = (f.x_m, f.z_m) if f.status == "ok" else (t.x_m, t.z_m)
@@ -98,21 +110,24 @@ def pct(v):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=6, help="scenes per rig and look (default 6)")
+    ap.add_argument("--first-seed", type=int, default=FIRST_SEED, help=f"first seed (default {FIRST_SEED})")
+    ap.add_argument("--rigs", default="example,cheap", help="comma-separated rig names (default example,cheap)")
     ap.add_argument("--quick", action="store_true", help="2 scenes per rig and look")
     args = ap.parse_args(argv)
     n = 2 if args.quick else args.seeds
+    first = args.first_seed
     t0 = time.perf_counter()
     print("## Spread over seeds and looks (stereo finder; locate with exact boxes)\n")
-    print(f"Held-out seeds {FIRST_SEED}..{FIRST_SEED + n - 1} per rig and look, labelled trunks within "
+    print(f"Held-out seeds {first}..{first + n - 1} per rig and look, labelled trunks within "
           f"{RANGE_M:g} m; per-scene median / worst, then pooled.\n")
     print("| rig | look | scenes | trunks | finder recall med / worst / pooled | precision of ok rows med / worst / "
           "pooled | precision of all rows pooled | finder mean dist. err. pooled (worst scene) "
           "| finder's own estimate within 0.3 m, pooled | exact boxes ok med / worst | exact mean / max err. |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     verdict = []
-    for rig_name in ("example", "cheap"):
+    for rig_name in args.rigs.split(","):
         for look_name in ("default", "random"):
-            rows = [score_scene(render(rig_name, FIRST_SEED + i, look_name)) for i in range(n)]
+            rows = [score_scene(render(rig_name, first + i, look_name)) for i in range(n)]
             rec = [r["found"] / r["want"] for r in rows if r["want"]]
             prec = [r["real_ok"] / r["n_ok"] for r in rows if r["n_ok"]]
             errs = [e for r in rows for e in r["errs"]]
