@@ -102,3 +102,25 @@ def test_robust_sigma_is_pooled_about_each_group_and_floored():
     assert robust_sigma(a, b) == pytest.approx(robust_sigma(a))
     assert robust_sigma(np.full(5, 2.0)) == SGBM_STEP_PX
     assert robust_sigma(np.zeros(1)) == SGBM_STEP_PX
+
+
+def test_suppress_overlaps_drops_a_candidate_the_nearer_one_hides():
+    from types import SimpleNamespace
+
+    from stereoloc.detectors.stereo_finder import StereoFinderConfig
+    from stereoloc.detectors.trunk_candidates import suppress_overlaps
+
+    rect = SimpleNamespace(fx_px=450.0, doffs_px=0.0, fB_px_m=450.0 * 0.06)   # 0.06 m thinnest at d: 1.0 px/px
+    cfg = StereoFinderConfig()
+
+    def cand(u0, u1, d, score=1.0):
+        return dict(u_left=u0, u_right=u1, d=d, Z=rect.fB_px_m / d, score=score)
+
+    near = cand(100, 115, 4.0)
+    sliver = cand(96, 104, 3.5)          # 96..97 seen beside the near one's half block: 2 < 3.5 columns
+    behind = cand(80, 99, 3.0)           # 80..97 seen
+    rejected = {}
+    kept = suppress_overlaps([near, sliver, behind], rect, cfg, HALF, rejected)
+    assert kept == [near, behind] and rejected == {"hidden": 1}
+    # without the rig's geometry only candidates at one depth are suppressed
+    assert len(suppress_overlaps([near, sliver, behind])) == 3

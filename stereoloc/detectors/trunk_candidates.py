@@ -2,10 +2,12 @@
 
 :func:`stereoloc.detectors.stereo_finder.find_trunks` clusters the height band's points in a
 u-disparity grid; this module splits each cluster into runs of well-filled columns at one
-disparity (:func:`column_runs`), measures a run as a trunk (silhouette edges on the image's
-column profile, the disparity re-measured on the trunk's own patch, band coverage, diameter:
-:func:`evaluate`), joins the two silhouette edges of a trunk with a textureless face
-(:func:`merge_narrow`) and keeps the best of overlapping candidates (:func:`suppress_overlaps`).
+disparity (:func:`column_runs`), cuts a run where its per-column disparity, re-measured on the
+images, steps (:func:`split_run`, :mod:`stereoloc.detectors.patch_disparity`), measures a piece
+as a trunk (silhouette edges on the image's column profile, the disparity of its central
+columns, band coverage, diameter: :func:`evaluate`), joins the two silhouette edges of a trunk
+with a textureless face (:func:`merge_narrow`), keeps the best of overlapping candidates and
+drops those the nearer ones hide (:func:`suppress_overlaps`).
 A candidate is a dict (rectified columns ``u_left, u_right``, disparity ``d``, depth ``Z``,
 ``diameter``, ``coverage``, ``fill``, ``n``, ``score``, ``v_band`` and ``reason``: ``"trunk"``
 or why not), what ``find_trunks(diagnostics=[])`` reports.
