@@ -137,48 +137,39 @@ def central_disparity(profile: ColumnProfile, u_left: float, u_right: float, hal
 def split_columns(profile: ColumnProfile, min_width_px, relief_px, half_px: int) -> list[float]:
     """Rectified columns where a run of columns holds two structures at different depths.
 
-    The step is placed where two constant pieces fit the measured columns best (least squares:
-    a median-based statistic is flat over every position near the step and would cut a
-    column or more into the neighbour). It is a cut when the difference of the pieces' median
-    disparities exceeds :data:`STEP_SIGMAS` robust standard deviations of the columns about
-    their piece's median (pooled over both pieces) and ``relief_px(d, width_px)`` (what one
-    cylinder as wide as the run varies from its centre to its edge), and each piece is at least
-    ``min_width_px(d)`` columns wide (the thinnest trunk at its disparity ``d``) besides
-    ``half_px`` columns at each of its ends (where the patches straddle the step, or SGBM
-    widened the run by half a block). A piece narrower than that is the neighbour's edge (or
-    noise): it is left on the run, and the rest of the run is searched again. Each piece of a
-    cut is searched again. Returns the cut positions (half-integer columns between the pieces),
-    ascending.
+    A cut between columns k and k + 1 needs, on either side, a piece at least
+    ``min_width_px(d)`` columns wide (the thinnest trunk at the piece's disparity ``d``) besides
+    ``half_px`` columns at each of its ends (where the patches straddle a cut, or SGBM widened
+    the run by half a block: a piece made of those is the neighbour's edge), with two measured
+    columns, and a difference of the pieces' median disparities above
+    :data:`STEP_SIGMAS` robust standard deviations of the columns about their piece's median
+    (pooled over both pieces) and above
+    ``relief_px(d, width_px)`` (what one cylinder as wide as the run varies from its centre to
+    its edge). The strongest cut is taken, then each piece is searched again. Returns the cut
+    positions (half-integer columns between the pieces), ascending.
     """
     u, d = profile.u_px, profile.d_px
-    ok = np.isfinite(d)
-    if ok.sum() < 4:
+    if u.size < 2:
         return []
-    # least-squares two-piece fit over the measured columns: k = last column of the left piece
-    dv = d[ok]
-    c1, c2 = np.cumsum(dv), np.cumsum(dv * dv)
-    n = np.arange(1, dv.size + 1, dtype=float)
-    sse_l = c2 - c1 * c1 / n
-    n_r = dv.size - n
-    s1, s2 = c1[-1] - c1, c2[-1] - c2
-    sse_r = np.where(n_r > 0, s2 - s1 * s1 / np.maximum(n_r, 1), 0.0)
-    j = np.arange(1, dv.size - 2)                       # at least two measured columns a side
-    jb = int(j[np.argmin((sse_l + sse_r)[j])])
-    k = int(np.flatnonzero(ok)[jb])                     # the profile's column index
-    a, b = d[:k + 1][ok[:k + 1]], d[k + 1:][ok[k + 1:]]
-    ma, mb = float(np.median(a)), float(np.median(b))
-    left, right = ColumnProfile(u[:k + 1], d[:k + 1]), ColumnProfile(u[k + 1:], d[k + 1:])
-    left_ok = k + 1 - 2 * half_px >= min_width_px(ma)
-    right_ok = u.size - k - 1 - 2 * half_px >= min_width_px(mb)
-    if not left_ok and not right_ok:
+    width = float(u[-1] - u[0] + 1)
+    best, best_ratio = None, 1.0
+    for k in range(u.size - 1):
+        a, b = d[:k + 1], d[k + 1:]
+        a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+        if a.size < 2 or b.size < 2:
+            continue
+        ma, mb = float(np.median(a)), float(np.median(b))
+        if k + 1 - 2 * half_px < min_width_px(ma) or u.size - k - 1 - 2 * half_px < min_width_px(mb):
+            continue
+        step = abs(ma - mb)
+        sigma = robust_sigma(a, b)
+        need = max(STEP_SIGMAS * sigma, relief_px(max(ma, mb), width))
+        if step / need > best_ratio:
+            best, best_ratio = k, step / need
+    if best is None:
         return []
-    if not left_ok:
-        return split_columns(right, min_width_px, relief_px, half_px)
-    if not right_ok:
-        return split_columns(left, min_width_px, relief_px, half_px)
-    need = max(STEP_SIGMAS * robust_sigma(a, b), relief_px(max(ma, mb), float(u[-1] - u[0] + 1)))
-    if abs(ma - mb) <= need:
-        return []
-    cut = 0.5 * (u[k] + u[k + 1])
+    cut = 0.5 * (u[best] + u[best + 1])
+    left = ColumnProfile(u[:best + 1], d[:best + 1])
+    right = ColumnProfile(u[best + 1:], d[best + 1:])
     return (split_columns(left, min_width_px, relief_px, half_px) + [cut]
             + split_columns(right, min_width_px, relief_px, half_px))
