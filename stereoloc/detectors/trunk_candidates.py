@@ -2,10 +2,12 @@
 
 :func:`stereoloc.detectors.stereo_finder.find_trunks` clusters the height band's points in a
 u-disparity grid; this module splits each cluster into runs of well-filled columns at one
-disparity (:func:`column_runs`), measures a run as a trunk (silhouette edges on the image's
-column profile, the disparity re-measured on the trunk's own patch, band coverage, diameter:
-:func:`evaluate`), joins the two silhouette edges of a trunk with a textureless face
-(:func:`merge_narrow`) and keeps the best of overlapping candidates (:func:`suppress_overlaps`).
+disparity (:func:`column_runs`), cuts a run where its per-column disparity, re-measured on the
+images, steps (:func:`split_run`, :mod:`stereoloc.detectors.patch_disparity`), measures a piece
+as a trunk (silhouette edges on the image's column profile, the disparity of its central
+columns, band coverage, diameter: :func:`evaluate`), joins the two silhouette edges of a trunk
+with a textureless face (:func:`merge_narrow`), keeps the best of overlapping candidates and
+drops those the nearer ones hide (:func:`suppress_overlaps`).
 A candidate is a dict (rectified columns ``u_left, u_right``, disparity ``d``, depth ``Z``,
 ``diameter``, ``coverage``, ``fill``, ``n``, ``score``, ``v_band`` and ``reason``: ``"trunk"``
 or why not), what ``find_trunks(diagnostics=[])`` reports.
@@ -15,6 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from .patch_disparity import central_disparity, column_profile, robust_sigma, split_columns, STEP_SIGMAS
 
 #: Gaps (m) between well-filled columns that do not split a trunk in two.
 MAX_GAP_M = 0.10
@@ -170,10 +174,13 @@ def _refine_disparity(canvas: "ColumnGray", u_left, u_right, v0, v1, d0):
     return float(shifts[k] + np.clip(dk, -0.5, 0.5) * REFINE_STEP_PX)
 
 
-def evaluate(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray, *, min_fill=True) -> dict:
+def evaluate(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray, *, min_fill=True,
+             cut=(False, False)) -> dict:
     """Measure one run of columns as a trunk candidate; ``reason`` says whether it is one.
     ``min_fill=False`` (two silhouette edges of one trunk) scores the fill over the edges'
-    columns only: the face between them has no points by construction."""
+    columns only: the face between them has no points by construction. ``cut``: whether the
+    left / right end is a cut of :func:`split_run` (an occlusion edge found on the per-column
+    disparities, not a SGBM-widened silhouette: no half-block correction there)."""
     lo, hi = cfg.band_m
     uc, vc, dc, hc = uB[idx], vB[idx], dB[idx], hB[idx]
     sl = np.clip(((hc - lo) / (hi - lo) * n_slices).astype(int), 0, n_slices - 1)
@@ -183,8 +190,8 @@ def evaluate(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray, *,
     upper = sl >= n_slices // 2
     d_med = float(np.median(dc[upper])) if upper.sum() >= 5 else float(np.median(dc))
     Z = float(rect.depth_from_disparity(d_med))
-    u_left = float(uc.min()) + block_fat_px
-    u_right = float(uc.max()) + (s - 1) - block_fat_px
+    u_left = float(uc.min()) + (0.0 if cut[0] else block_fat_px)
+    u_right = float(uc.max()) + (s - 1) - (0.0 if cut[1] else block_fat_px)
     if u_right < u_left:
         u_left = u_right = 0.5 * (u_left + u_right)
     uL, uR = _refine_edges(gray, u_left, u_right, float(vc.min()), float(vc.max()),
@@ -192,9 +199,15 @@ def evaluate(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray, *,
     if uR - uL >= 0.6 * (u_right - u_left):       # a step inside the trunk is not its edge
         u_left, u_right = uL, uR
     # SGBM's sub-pixel disparities lock onto whole pixels (a third of a pixel at 3 px is 10 % of
-    # the depth on a small-baseline rig): re-measure on the trunk's own patch
+    # the depth on a small-baseline rig): re-measure on the images, column by column, and take
+    # the median of the columns whose patch lies inside the trunk (one patch over the whole
+    # width mixes in the background at the silhouette); one patch when no column is measured
     v_up = vc[upper] if upper.sum() >= 5 else vc
-    d_ref = _refine_disparity(gray, u_left, u_right, float(v_up.min()), float(v_up.max()), d_med)
+    half = int(round(block_fat_px))
+    prof = column_profile(gray, u_left, u_right, float(v_up.min()), float(v_up.max()), d_med, half)
+    d_ref = central_disparity(prof, u_left, u_right, half)
+    if d_ref is None:
+        d_ref = _refine_disparity(gray, u_left, u_right, float(v_up.min()), float(v_up.max()), d_med)
     if d_ref is not None:
         d_med = d_ref
         Z = float(rect.depth_from_disparity(d_med))
@@ -222,6 +235,58 @@ def evaluate(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray, *,
                 reason=reason)
 
 
+def split_run(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray) -> list[tuple]:
+    """One run of columns (:func:`column_runs`) measured as one or more candidates, as
+    ``(point indices, candidate)`` pairs.
+
+    Its columns' disparities re-measured on the images (:func:`column_profile`) are cut where
+    they step (:func:`split_columns`): two trunks of a row, the nearer hiding part of the
+    farther, that SGBM rounds to one disparity. A cut whose pieces come out at one disparity
+    once measured (each piece's central median) is undone."""
+    lo, hi = cfg.band_m
+    uc, hc = uB[idx], hB[idx]
+    upper = hc >= 0.5 * (lo + hi)
+    v_up = vB[idx][upper] if upper.sum() >= 5 else vB[idx]
+    d0 = float(np.median(dB[idx]))
+    half = int(round(block_fat_px))
+    u_a, u_b = float(uc.min()), float(uc.max()) + (s - 1)
+    prof = column_profile(gray, u_a, u_b, float(v_up.min()), float(v_up.max()), d0, half)
+    fB, fx, doffs = rect.fB_px_m, rect.fx_px, rect.doffs_px
+
+    def min_width_px(d):              # the thinnest trunk at disparity d
+        return cfg.diameter_m[0] * fx * (d + doffs) / fB
+
+    def relief_px(d, width_px):       # centre-to-edge disparity of one cylinder that wide
+        Z = fB / (d + doffs)
+        r = 0.5 * width_px * Z / fx
+        return (d + doffs) * r / max(Z - r, 1e-6)
+
+    cuts = split_columns(prof, min_width_px, relief_px, half)
+    edges = [-np.inf] + cuts + [np.inf]
+
+    def measure(b0, b1):
+        """The points between edges b0 and b1, measured (ends at a cut not widened)."""
+        m = idx[(uc > edges[b0]) & (uc < edges[b1])]
+        return b0, b1, m, evaluate(m, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray,
+                                   cut=(b0 > 0, b1 < len(edges) - 1))
+
+    out = [p for p in (measure(i, i + 1) for i in range(len(edges) - 1)) if p[2].size >= 10]
+    # undo a cut whose two sides are one trunk once measured: their central disparities agree
+    # within their standard errors or within one cylinder's relief over both
+    k = 0
+    while k < len(out) - 1:
+        (a0, a1, _, a), (b0, b1, _, b) = out[k], out[k + 1]
+        if a1 == b0:
+            da, db = prof.valid(a["u_left"], a["u_right"]), prof.valid(b["u_left"], b["u_right"])
+            se = robust_sigma(da, db) * np.sqrt(1.0 / max(da.size, 1) + 1.0 / max(db.size, 1))
+            same = max(STEP_SIGMAS * se, relief_px(max(a["d"], b["d"]), b["u_right"] - a["u_left"] + 1.0))
+            if abs(a["d"] - b["d"]) <= same:
+                out[k:k + 2] = [measure(a0, b1)]
+                continue
+        k += 1
+    return [(m, c) for _, _, m, c in out]
+
+
 def merge_narrow(narrow, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray):
     """Trunks made of two neighbouring too-narrow runs at one disparity (see find_trunks)."""
     narrow = sorted(narrow, key=lambda ic: ic[1]["u_left"])
@@ -245,9 +310,16 @@ def merge_narrow(narrow, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, g
     return out
 
 
-def suppress_overlaps(cands):
+def suppress_overlaps(cands, rect=None, cfg=None, half_px: int = 0, rejected: dict | None = None):
     """Of clusters that share columns at nearly the same depth keep the best (a trunk split in
-    two by a gap in its disparities)."""
+    two by a gap in its disparities); then drop a candidate the nearer ones hide.
+
+    A farther candidate is seen only in its columns outside the nearer candidates' and outside
+    the ``half_px`` columns beside them (where SGBM widens the nearer trunk and a patch
+    straddles its edge): when that is narrower than the thinnest trunk (``cfg.diameter_m[0]``
+    at its disparity) it is the nearer trunk's edge measured again, not a trunk of its own.
+    Without ``rect`` and ``cfg`` only the first rule applies. Hidden ones are counted in
+    ``rejected["hidden"]``."""
     cands = sorted(cands, key=lambda c: -c["score"])
     kept = []
     for c in cands:
@@ -259,4 +331,18 @@ def suppress_overlaps(cands):
                 break
         if not clash:
             kept.append(c)
-    return kept
+    if rect is None or cfg is None:
+        return kept
+    out = []
+    for c in sorted(kept, key=lambda c: c["Z"]):
+        cols = np.arange(np.ceil(c["u_left"]), np.floor(c["u_right"]) + 1)
+        seen = np.ones(cols.size, bool)
+        for k in out:
+            seen &= (cols < k["u_left"] - half_px) | (cols > k["u_right"] + half_px)
+        need = cfg.diameter_m[0] * rect.fx_px * (c["d"] + rect.doffs_px) / rect.fB_px_m
+        if seen.sum() < need:
+            if rejected is not None:
+                rejected["hidden"] = rejected.get("hidden", 0) + 1
+            continue
+        out.append(c)
+    return out
