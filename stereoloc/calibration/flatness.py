@@ -88,8 +88,8 @@ class BoardShape:
 
     @property
     def bent_solve_rejected(self) -> bool:
-        """The board is bent but solving on its measured shape did not fit the views better, so
-        the bend's effect on the parameters is not known (and not in the sigmas)."""
+        """The board is bent but solving on its measured shape failed or did not fit the views
+        better, so the bend's effect on the parameters is not known (and not in the sigmas)."""
         return self.bent and not self.shift
 
     @property
