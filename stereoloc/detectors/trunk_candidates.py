@@ -45,6 +45,11 @@ def column_gray(rect_left: np.ndarray) -> np.ndarray:
     return to_gray(rect_left).astype(np.float32)
 
 
+def width_px(length_m, d, rect):
+    """Columns (px) a horizontal length ``length_m`` spans at disparity ``d``."""
+    return length_m * rect.fx_px * (d + rect.doffs_px) / rect.fB_px_m
+
+
 def expected_rows(d, rect, height_m, s):
     """Rows a vertical surface ``height_m`` tall spans at disparity ``d`` (every ``s``-th row)."""
     return height_m * rect.fy_px * (np.asarray(d, float) + rect.doffs_px) / rect.fB_px_m / s
@@ -70,7 +75,7 @@ def column_runs(idx, uB, dB, rect, cfg, s, *, min_fill=0.5):
             jump = abs(dmed[k] - np.median(dmed[cur]))
             # a gap narrower than MAX_GAP_M (smooth bark without texture, a highlight) does
             # not split a trunk; a change of disparity does
-            gap_px = max(2 * s, MAX_GAP_M * rect.fx_px * (dmed[k] + rect.doffs_px) / rect.fB_px_m)
+            gap_px = max(2 * s, width_px(MAX_GAP_M, dmed[k], rect))
             if cols[k] - cols[prev] > gap_px or jump > max(JUMP_BINS * cfg.disparity_bin_px, 0.06 * dmed[k]):
                 runs.append(cur)
                 cur = []
@@ -254,7 +259,7 @@ def split_run(idx, uB, vB, dB, hB, rect, cfg, s, n_slices, block_fat_px, gray) -
     fB, fx, doffs = rect.fB_px_m, rect.fx_px, rect.doffs_px
 
     def min_width_px(d):              # the thinnest trunk at disparity d
-        return cfg.diameter_m[0] * fx * (d + doffs) / fB
+        return width_px(cfg.diameter_m[0], d, rect)
 
     def relief_px(d, width_px):       # centre-to-edge disparity of one cylinder that wide
         Z = fB / (d + doffs)
@@ -339,8 +344,7 @@ def suppress_overlaps(cands, rect=None, cfg=None, half_px: int = 0, rejected: di
         seen = np.ones(cols.size, bool)
         for k in out:
             seen &= (cols < k["u_left"] - half_px) | (cols > k["u_right"] + half_px)
-        need = cfg.diameter_m[0] * rect.fx_px * (c["d"] + rect.doffs_px) / rect.fB_px_m
-        if seen.sum() < need:
+        if seen.sum() < width_px(cfg.diameter_m[0], c["d"], rect):
             if rejected is not None:
                 rejected["hidden"] = rejected.get("hidden", 0) + 1
             continue
