@@ -191,6 +191,24 @@ def test_keep_freed_memory_undoes_a_dask_nannys_malloc_threshold():
     assert faults_default < faults_fixed / 20
 
 
+def test_keep_freed_memory_without_mallopt_changes_nothing(monkeypatch):
+    """Off glibc (no libc to load, or no mallopt in it) the call is a no-op, once per process."""
+    import ctypes
+
+    from stereoloc import batch
+
+    monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "65536")
+    monkeypatch.setattr(batch, "_ALLOCATOR_SET", False)
+
+    def no_libc(*a, **k):
+        raise OSError("no libc here")
+
+    monkeypatch.setattr(ctypes, "CDLL", no_libc)
+    assert batch.keep_freed_memory() is False
+    assert batch._ALLOCATOR_SET                           # not tried again on every chunk
+    assert batch.keep_freed_memory() is False
+
+
 def test_run_chunks_rejects_bad_workers():
     from stereoloc.batch import make_chunks, run_chunks
     from stereoloc.errors import ValidationError
