@@ -113,6 +113,41 @@ def test_cli_calib_and_sequence(cli, tmp_path):
     assert (tmp_path / "s" / "frames" / "0001" / "truth.csv").is_file()
 
 
+def _corners(folder):
+    with open(folder / "corners.csv") as f:
+        return np.array([[float(r["u_px"] or "nan"), float(r["v_px"] or "nan")] for r in csv.DictReader(f)])
+
+
+def test_cli_calib_bowed_board_and_looks(cli, tmp_path):
+    """``--bow-mm`` bends the board on the same poses (its true corners move, the poses stay) and
+    records the look; ``--look random`` is seeded; ``--jpeg-quality`` reaches the images."""
+    import json
+
+    import cv2
+
+    base = ("sim", "calib", "--rig", "cheap", "--size", "320x240", "--views", "2", "--supersample", "1")
+    runs = {"flat": [], "bow": ["--bow-mm", "0.8", "--bow-axis-deg", "30"], "jpeg": ["--jpeg-quality", "60"],
+            "random": ["--look", "random", "--seed", "5"], "random2": ["--look", "random", "--seed", "5"]}
+    for name, extra in runs.items():
+        code, out, err = cli(*base, *extra, "-o", tmp_path / name)
+        assert code == 0, err
+    flat, bow = tmp_path / "flat", tmp_path / "bow"
+    assert (flat / "board_poses.csv").read_bytes() == (bow / "board_poses.csv").read_bytes()
+    moved = np.nanmax(np.abs(_corners(bow) - _corners(flat)))
+    assert 0.01 < moved < 5.0                       # a 0.8 mm bow at ~1 m: a fraction of a pixel
+    assert not (flat / "look.json").exists()
+    look = json.loads((bow / "look.json").read_text())
+    assert look["bow_mm"] == 0.8 and look["bow_axis_deg"] == 30.0
+    assert json.loads((tmp_path / "jpeg" / "look.json").read_text())["jpeg_quality"] == 60
+    a = cv2.imread(str(flat / "left01.png"))
+    b = cv2.imread(str(tmp_path / "jpeg" / "left01.png"))
+    assert a.shape == b.shape and np.any(a != b)
+    r1, r2 = tmp_path / "random", tmp_path / "random2"
+    assert (r1 / "left02.png").read_bytes() == (r2 / "left02.png").read_bytes()
+    assert (r1 / "look.json").read_text() == (r2 / "look.json").read_text()
+    assert (r1 / "left02.png").read_bytes() != (flat / "left02.png").read_bytes()
+
+
 @pytest.mark.parametrize("argv, msg", [
     (["orchard", "--radius-m", "0.1:0.05"], "--radius-m"),
     (["orchard", "--plant-spacing-m", "abc"], "--plant-spacing-m"),
@@ -121,6 +156,9 @@ def test_cli_calib_and_sequence(cli, tmp_path):
     (["orchard", "--size", "100"], "--size"),
     (["orchard", "--rig", "no_such_rig.yaml"], "no_such_rig.yaml"),
     (["calib", "--views", "0"], "--views"),
+    (["calib", "--bow-mm", "500"], "--bow-mm"),
+    (["calib", "--jpeg-quality", "0"], "--jpeg-quality"),
+    (["calib", "--blur-px", "-1"], "--blur-px"),
     (["sequence", "--frames", "0"], "--frames"),
 ])
 def test_cli_errors_are_one_line(cli, tmp_path, argv, msg):

@@ -22,6 +22,7 @@ The same --seed gives byte-identical output. See docs/simulator.md.
 EPILOG = """\
 Examples:
   stereoloc sim calib --rig example --views 20 --board-file chess_10x7_25mm -o sim-calib
+  stereoloc sim calib --rig cheap --views 20 --look random --bow-mm 1.5 -o sim-calib-bowed
   stereoloc sim orchard --rig example --seed 3 --pitch-deg 5 --light strong -o sim-orchard
   stereoloc sim orchard --rig cheap --seed 1 --plant-spacing-m 1.2:1.5 --radius-m 0.04:0.08 -o cheap
   stereoloc sim orchard --rig example --look random --seed 7 -o sim-orchard-look7
@@ -86,6 +87,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     c.add_argument("--partial", action="store_true",
                    help="let the board run out of the frame (for ChArUco)")
     c.add_argument("--no-light-variation", action="store_true", help="same exposure and sun in every view")
+    c.add_argument("--look", choices=("default", "random"), default="default",
+                   help="'random': print contrast, gloss, blur, noise, JPEG, vignetting, gain mismatch, tone curve "
+                        "and (in half of the looks) a bow drawn from --seed (docs/simulator.md); default: the "
+                        "simulator's own look")
+    c.add_argument("--bow-mm", type=float, default=None, metavar="MM",
+                   help="bow the board: the corner farthest from the bend line lies MM off the plane touching "
+                        "the board along it (> 0: edges away from the camera; 0: flat; default: the look's)")
+    c.add_argument("--bow-axis-deg", type=float, default=0.0, metavar="DEG",
+                   help="direction of the bend line in the board plane, degrees from the board's x axis "
+                        "(default 0)")
     add_board_arguments(c, default_board_file=DEFAULT_BOARD)
     o = sub.add_parser("orchard", help="one stereo pair in an orchard alley with truth",
                        description="Render one stereo pair in an orchard alley; write the images, truth.csv, "
@@ -175,7 +186,8 @@ def _flagged(e):
              "orchard.weeds_per_m": "--weeds-per-m", "orchard.stones_per_m": "--stones-per-m",
              "orchard.n_trees_per_row": "--trees-per-row", "supersample": "--supersample",
              "blur": "--blur-px", "jpeg_quality": "--jpeg-quality", "n_views": "--views",
-             "speed_mps": "--speed-mps", "fps": "--fps", "n_frames": "--frames"}
+             "speed_mps": "--speed-mps", "fps": "--fps", "n_frames": "--frames",
+             "look.bow_mm": "--bow-mm", "look.jpeg_quality": "--jpeg-quality"}
     if isinstance(e, ValidationError) and e.field in names and e.source is None:
         return ValidationError(e.message, field=names[e.field])
     return e
@@ -202,14 +214,35 @@ def _run_calib(args) -> int:
 
     rig = _load_rig(args)
     board = board_from_args(args)
+    look = _calib_look(args)
     views = calibration_views(rig, board, args.views, seed=args.seed, partial=args.partial,
                               light_variation=not args.no_light_variation, noise=not args.no_noise,
-                              supersample=args.supersample, blur=args.blur_px, bayer=args.bayer)
-    write_calib(views, rig, board, args.output)
+                              supersample=args.supersample, blur=args.blur_px, bayer=args.bayer, look=look)
+    write_calib(views, rig, board, args.output, look=look)
     n_in = sum(int(np.isfinite(v.corners_left[:, 0]).sum()) for v in views)
     print(f"wrote {len(views)} calibration views of {board.describe()} to {args.output} "
           f"({rig.image_size}, {n_in} true left corners in frame; corners.csv, board_poses.csv, rig.yaml, board.yaml)")
     return 0
+
+
+def _calib_look(args):
+    """The CalibLook of ``sim calib``'s options, or None for the simulator's own look: ``--look
+    random`` draws one from ``--seed``; ``--bow-mm`` and ``--jpeg-quality`` replace its fields."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from ..sim.calib import CalibLook, random_look
+
+    look = None
+    if args.look == "random":
+        look = random_look(np.random.default_rng(np.random.SeedSequence([int(args.seed), 0x100E])))
+    changes = {}
+    if args.bow_mm is not None:
+        changes.update(bow_mm=float(args.bow_mm), bow_axis_deg=float(args.bow_axis_deg))
+    if args.jpeg_quality is not None:
+        changes["jpeg_quality"] = int(args.jpeg_quality)
+    return replace(look or CalibLook(), **changes) if changes else look
 
 
 def _run_orchard(args) -> int:

@@ -4,6 +4,7 @@ Layouts (every file written atomically)::
 
     orchard DIR/   left.png right.png truth.csv boxes.xml boxes.txt depth_left.npy rig.yaml
     calib DIR/     left01.png right01.png ... corners.csv board_poses.csv rig.yaml board.yaml
+                   [look.json]
     sequence DIR/  poses.csv rig.yaml frames/0000/<orchard layout> frames/0001/...
 
 ``truth.csv`` has exactly the columns of :data:`stereoloc.sim.TRUTH_COLUMNS`; NaN (no box,
@@ -13,7 +14,9 @@ trunk out of the frame) is an empty cell. ``boxes.xml`` (Pascal VOC, LabelImg st
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
+import json
 import math
 import os
 from pathlib import Path
@@ -89,10 +92,12 @@ def write_orchard(pair, outdir: str | os.PathLike) -> list[Path]:
     return [Path(p) for p in paths]
 
 
-def write_calib(views, rig, board, outdir: str | os.PathLike) -> list[Path]:
+def write_calib(views, rig, board, outdir: str | os.PathLike, look=None) -> list[Path]:
     """Write calibration views: ``leftNN.png``/``rightNN.png``, the true corners
     (``corners.csv``: view, side, id, u_px, v_px; empty where out of frame), the board poses
-    (``board_poses.csv``: view and the 4x4 ``T_left_board`` row-major), the true rig and the board."""
+    (``board_poses.csv``: view and the 4x4 ``T_left_board`` row-major), the true rig and the board;
+    with a ``look`` (:class:`~stereoloc.sim.calib.CalibLook`) also ``look.json``, its fields (the
+    bow of the board among them: the truth a flatness check is judged against)."""
     from .boardfiles import save_board
     from .rig import save_rig
 
@@ -119,6 +124,8 @@ def write_calib(views, rig, board, outdir: str | os.PathLike) -> list[Path]:
                                              pose_rows)))
     paths.append(save_rig(rig, out / "rig.yaml", note="true rig of a stereoloc simulation"))
     paths.append(save_board(board, out / "board.yaml"))
+    if look is not None:
+        paths.append(write_text_atomic(out / "look.json", json.dumps(dataclasses.asdict(look), indent=2) + "\n"))
     return [Path(p) for p in paths]
 
 

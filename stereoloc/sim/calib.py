@@ -385,7 +385,7 @@ def _view_look(look: CalibLook | None, lrng, blur: float):
     return vblur, gloss_uv, motion
 
 
-def _check_args(rig, board, n_views, supersample):
+def _check_args(rig, board, n_views, supersample, blur=0.0, look=None):
     if not isinstance(rig, StereoRig) or rig.image_size is None:
         raise ValidationError("must be a StereoRig with an image size", field="rig")
     if not isinstance(board, Board):
@@ -394,6 +394,11 @@ def _check_args(rig, board, n_views, supersample):
         raise ValidationError(f"must be an integer in [1, 1000], got {n_views!r}", field="n_views")
     if isinstance(supersample, bool) or not float(supersample).is_integer() or not 1 <= int(supersample) <= 8:
         raise ValidationError(f"must be an integer in [1, 8], got {supersample!r}", field="supersample")
+    if not (np.isfinite(blur) and 0 <= blur <= 20):
+        raise ValidationError(f"must be in [0, 20] px, got {blur!r}", field="blur")
+    q = None if look is None else look.jpeg_quality
+    if q is not None and not (float(q).is_integer() and 1 <= int(q) <= 100):
+        raise ValidationError(f"must be an integer in [1, 100], got {q!r}", field="look.jpeg_quality")
 
 
 def calibration_views(rig: StereoRig, board: Board, n_views: int, *, seed: int, partial: bool = False,
@@ -414,7 +419,7 @@ def calibration_views(rig: StereoRig, board: Board, n_views: int, *, seed: int, 
     would be (the same poses, so bowed and flat sets compare view by view); its true corners are
     the bent board's (:func:`board_points`).
     """
-    _check_args(rig, board, n_views, supersample)
+    _check_args(rig, board, n_views, supersample, blur, look)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xCA1B]))
     pose = CameraPose(height_m=CAMERA_HEIGHT_M)
     T_alley_left = pose.T_alley_cam()
