@@ -40,7 +40,7 @@ demo: install
 	$(BIN)/stereoloc demo -o $(DEMO_OUT)
 
 test: install-test
-	$(BIN)/python -m pytest -q --timeout=900 tests
+	$(BIN)/python -m pytest -q -n 2 --timeout=900 tests
 
 bench: install-test
 	$(BIN)/python benchmarks/run.py
