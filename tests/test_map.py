@@ -26,10 +26,14 @@ def _poses(n=15):
     return [np.array([0.05 * math.sin(i / 3), 0.32 * i, math.radians(2.0 * math.sin(i / 4))]) for i in range(n)]
 
 
-def _synthetic(rng=None, sigma_r=0.02, sigma_t=0.005, scale=0.0):
+def _synthetic(rng=None, sigma_r=0.02, sigma_t=0.005, scale=0.0, shared=None):
     """Observations of a synthetic drive; noise-free without ``rng``; every range times
-    ``1 + scale`` (a common range scale error, bearings unchanged)."""
+    ``1 + scale`` (a common range scale error, bearings unchanged). ``shared=(σ_r, σ_t)``: each
+    tree's observations also share one error along and one across their rays (drawn once per
+    tree), declared in ``shared_range_m`` / ``shared_tangent_m`` and in the total σ."""
     trees, poses = _trees(), _poses()
+    xi = rng.normal(0, 1, (len(trees), 2)) if rng is not None and shared else np.zeros((len(trees), 2))
+    sh_r, sh_t = shared or (0.0, 0.0)
     pairs = []
     for i, p in enumerate(poses):
         loc = local_from_map(p, trees)
@@ -41,12 +45,15 @@ def _synthetic(rng=None, sigma_r=0.02, sigma_t=0.005, scale=0.0):
         et = np.stack([np.cos(b), -np.sin(b)], 1)
         if rng is not None:
             q = q + er * rng.normal(0, sigma_r, (len(q), 1)) + et * rng.normal(0, sigma_t, (len(q), 1))
+            q = q + er * sh_r * xi[vis, :1] + et * sh_t * xi[vis, 1:]
         q = q * (1.0 + scale)
-        cov = sigma_r ** 2 * er[:, :, None] * er[:, None] + sigma_t ** 2 * et[:, :, None] * et[:, None]
+        s_r, s_t = math.hypot(sigma_r, sh_r), math.hypot(sigma_t, sh_t)
+        cov = s_r ** 2 * er[:, :, None] * er[:, None] + s_t ** 2 * et[:, :, None] * et[:, None]
         n = len(vis)
+        extra = (np.full(n, sh_r), np.full(n, sh_t)) if shared else ()
         pairs.append(PairObservations(i, f"{i:06d}", vis, q, cov, np.linalg.norm(q, axis=1),
-                                      np.arctan2(q[:, 0], q[:, 1]), np.full(n, sigma_r), np.full(n, sigma_t),
-                                      np.full(n, 0.2), np.full(n, 0.01)))
+                                      np.arctan2(q[:, 0], q[:, 1]), np.full(n, s_r), np.full(n, s_t),
+                                      np.full(n, 0.2), np.full(n, 0.01), *extra))
     return trees, np.array(poses), pairs
 
 
@@ -127,6 +134,37 @@ def test_common_range_scale_error_is_in_the_map_sigma():
     zr0 = float(np.sqrt(np.mean(np.concatenate(without) ** 2)))
     assert 0.7 < zr < 1.4, zr
     assert zr0 > 2.0, zr0
+
+
+def test_shared_tree_error_is_in_the_map_sigma():
+    """Each tree's observations share an error (σ 1.5 cm along, 0.5 cm across the ray, drawn
+    per tree) on top of their own noise: with the shared part out of the factors and added to
+    the fused tree once, RMS err/σ of the trees is near 1; counting it as each pair's own noise
+    (the whole σ in the factors, nothing added) makes the σ too small."""
+    with_sh, as_own = [], []
+    for seed in range(12):
+        trees, poses, pairs = _synthetic(np.random.default_rng(500 + seed), shared=(0.015, 0.005))
+        for opts, out in ((GraphOptions(), with_sh), (GraphOptions(shared_errors=False), as_own)):
+            out.append(_tree_z(build_map(pairs, options=MapOptions(graph=opts)), trees))
+    zr = float(np.sqrt(np.mean(np.concatenate(with_sh) ** 2)))
+    zr0 = float(np.sqrt(np.mean(np.concatenate(as_own) ** 2)))
+    assert 0.8 < zr < 1.25, zr
+    assert zr0 > 1.3, zr0          # measured 1.42 (0.99 with the shared part)
+
+
+def test_shared_tree_covariance_of_a_tree_seen_straight_ahead():
+    """n observations along M's z axis with equal σ: the fused tree's range variance gains the
+    shared σ² whole (it does not average down), the across one its own."""
+    from stereoloc.mapping import shared_tree_covariance
+
+    n = 5
+    xz = np.tile([0.0, 4.0], (n, 1))
+    obs = [PairObservations(i, str(i), np.array([0]), xz[:1], np.diag([0.01 ** 2, 0.03 ** 2])[None],
+                            np.array([4.0]), np.array([0.0]), np.array([0.03]), np.array([0.01]), np.array([0.2]),
+                            np.array([0.01]), np.array([0.02]), np.array([0.004])) for i in range(n)]
+    add = shared_tree_covariance(obs + [None], [np.array([0])] * n + [np.array([], int)], np.zeros(n + 1), 2)
+    np.testing.assert_allclose(add[0], np.diag([0.004 ** 2, 0.02 ** 2]), atol=1e-15)
+    np.testing.assert_array_equal(add[1], np.zeros((2, 2)))       # a tree never seen
 
 
 def test_with_scale_uncertainty_adds_the_scaled_map_covariance():

@@ -8,7 +8,8 @@ import pytest
 from stereoloc.localisation import TrunkFix
 from stereoloc.tracking import (associate, compose, estimate_motion, local_from_map, map_from_local,
                                 observations_from_fixes, relative, track, weighted_rigid_fit)
-from stereoloc.tracking.observations import PairObservations
+from stereoloc.tracking.observations import (DIAMETER_SIGMA_REL, SHARED_RANGE_REL, SHARED_TANGENT_REL,
+                                            PairObservations)
 
 
 def test_compose_relative_round_trip_and_heading_sign():
@@ -96,11 +97,19 @@ def test_observations_ray_covariance_and_filtering():
     assert obs.fix_index.tolist() == [0, 3]
     # straight ahead: the range σ is along z, the tangential σ along x
     c0 = obs.cov_m2[0]
+    r = 0.1                                                    # half the fixes' diameter
+    sh_r, sh_t = SHARED_RANGE_REL * r, SHARED_TANGENT_REL * r
+    assert obs.shared_range_m[0] == pytest.approx(sh_r) and obs.shared_tangent_m[0] == pytest.approx(sh_t)
     assert c0[0, 1] == pytest.approx(0.0, abs=1e-12)
-    assert math.sqrt(c0[0, 0]) == pytest.approx(0.01)
-    assert math.sqrt(c0[1, 1]) == pytest.approx(math.hypot(0.05, obs.sigma_diameter_m[0] / 2))
-    # the total variance is kept: σx² + σz² + (σ_D/2)² = trace
-    assert np.trace(obs.cov_m2[1]) == pytest.approx(0.02 ** 2 + 0.06 ** 2 + (obs.sigma_diameter_m[1] / 2) ** 2)
+    assert math.sqrt(c0[0, 0]) == pytest.approx(math.hypot(0.01, sh_t))
+    # along the ray: locate's σ and half the diameter's, with the trunk's terms (locate's surface
+    # term and the diameter's model term) replaced by the measured shared part
+    own2 = 0.05 ** 2 + (obs.sigma_diameter_m[0] / 2) ** 2 - (0.2 * r) ** 2 - (DIAMETER_SIGMA_REL * r) ** 2
+    assert math.sqrt(c0[1, 1]) == pytest.approx(math.sqrt(own2 + sh_r ** 2))
+    # the pair's own part and the shared part make up the total
+    assert obs.sigma_range_m[0] ** 2 == pytest.approx(own2 + sh_r ** 2)
+    own2_3 = 0.02 ** 2 + 0.06 ** 2 + (obs.sigma_diameter_m[1] / 2) ** 2 - (0.2 * r) ** 2 - (DIAMETER_SIGMA_REL * r) ** 2
+    assert np.trace(obs.cov_m2[1]) == pytest.approx(own2_3 + sh_r ** 2 + sh_t ** 2)
     # the major axis lies along the ray
     w, v = np.linalg.eigh(obs.cov_m2[1])
     ray = obs.xz_m[1] / np.linalg.norm(obs.xz_m[1])

@@ -9,9 +9,10 @@ Factors, one small named kind each:
 
 - ``PriorFactorPose2`` on ``X(0)``: M is the first pair's ground frame (σ :data:`PRIOR_SIGMA`).
 - ``BearingRangeFactor2D`` per observation: the trunk axis seen from the pair's foot point, its
-  bearing σ = σ_t / range and range σ = σ_r from the observation's covariance (the ray model of
-  :mod:`stereoloc.tracking.observations`), inflated for the correlation of a tree's repeated
-  observations (``obs_correlation``), under a robust kernel (Huber by default).
+  bearing σ = σ_t / range and range σ = σ_r of the pair's own noise (the ray model of
+  :mod:`stereoloc.tracking.observations`, without the part a tree's observations share:
+  :mod:`stereoloc.mapping.shared`), optionally inflated for an equicorrelation of a tree's
+  repeated observations (``obs_correlation``), under a robust kernel (Huber by default).
 - ``BetweenFactorPose2`` for the given odometry (``odometry_sigma_*``), else a weak motion prior
   (the tracker's motion, σ ``weak_sigma_*``) that only keeps a pair seeing fewer than two trees
   determined.
@@ -48,7 +49,7 @@ PRIOR_SIGMA = 1e-4
 #: bias that a correction could remove.
 LOCATE_SCALE_SIGMA = 0.0009
 
-__all__ = ["PRIOR_SIGMA", "LOCATE_SCALE_SIGMA", "GraphOptions", "MapProblem", "build_graph", "pose2_from_pose",
+__all__ = ["PRIOR_SIGMA", "LOCATE_SCALE_SIGMA", "GraphOptions", "MapProblem", "build_graph", "own_sigmas", "pose2_from_pose",
            "pose_from_pose2", "range_scale_sigma"]
 
 
@@ -87,6 +88,10 @@ class GraphOptions:
     - ``weak_sigma_m``, ``weak_sigma_deg``: the weak motion prior without odometry.
     - ``range_scale_sigma``: relative σ of the drive's common range scale error (see the
       module's docstring); 0 leaves it out.
+    - ``shared_errors``: the factors carry only the pairs' own noise of each observation (its
+      σ without the part the tree's observations share, which
+      :func:`stereoloc.mapping.shared.with_shared_errors` adds to the fused tree once); False:
+      the whole σ (then ``obs_correlation`` is the only model of what they share).
     """
 
     robust: str = "huber"
@@ -99,6 +104,7 @@ class GraphOptions:
     weak_sigma_m: float = 0.5
     weak_sigma_deg: float = 10.0
     range_scale_sigma: float = 0.0
+    shared_errors: bool = True
 
     def __post_init__(self):
         if self.robust not in ("huber", "cauchy", "none"):
@@ -134,6 +140,15 @@ class MapProblem:
     obs_tree: np.ndarray
     n_trees: int
     range_scale_sigma: float = 0.0
+
+
+def own_sigmas(obs) -> tuple[np.ndarray, np.ndarray]:
+    """The pair's own part of each observation's range and across σ (m): the total without
+    the part the tree's observations share (:mod:`stereoloc.mapping.shared`)."""
+    if obs.shared_range_m is None:
+        return obs.sigma_range_m, obs.sigma_tangent_m
+    return (np.sqrt(obs.sigma_range_m ** 2 - obs.shared_range_m ** 2),
+            np.sqrt(obs.sigma_tangent_m ** 2 - obs.shared_tangent_m ** 2))
 
 
 def pose2_from_pose(pose):
@@ -212,6 +227,7 @@ def build_graph(pairs, tracks, *, odometry=None, options: GraphOptions | None = 
                 g.add(gtsam.BetweenFactorPose2(X(prev), key, pose2_from_pose(rel), weak))
         prev = i
         ids = tracks.tree_of[i]
+        own_r, own_t = own_sigmas(obs) if opts.shared_errors else (obs.sigma_range_m, obs.sigma_tangent_m)
         for k in range(len(obs)):
             j = int(ids[k])
             if j < 0:
@@ -222,7 +238,7 @@ def build_graph(pairs, tracks, *, odometry=None, options: GraphOptions | None = 
                 tree_seen[j] = True
             x, z = obs.xz_m[k]
             r = float(np.hypot(x, z))
-            sig = np.array([obs.sigma_tangent_m[k] / r * inflate_b[j], obs.sigma_range_m[k] * inflate_r[j]])
+            sig = np.array([own_t[k] / r * inflate_b[j], own_r[k] * inflate_r[j]])
             noise = _robust(gtsam.noiseModel.Diagonal.Sigmas(sig), opts)
             g.add(gtsam.BearingRangeFactor2D(key, L(j), gtsam.Rot2(float(np.arctan2(z, x))), r, noise))
             o_pair.append(i)

@@ -18,6 +18,7 @@ import numpy as np
 from ..tracking import TrackOptions, Tracks, track
 from .graph import GraphOptions, build_graph, range_scale_sigma
 from .rows import RowsResult, fit_rows, inventory
+from .shared import with_shared_errors
 from .solve import read_estimate, solve, with_scale_uncertainty
 
 __all__ = ["MapOptions", "MapTree", "MapPose", "TreeMap", "build_map", "fuse_diameters", "merge_duplicates"]
@@ -30,8 +31,7 @@ class MapOptions:
     without a calibration block (locate's part only): pass the rig's for a calibrated rig."""
 
     track: TrackOptions = field(default_factory=TrackOptions)
-    graph: GraphOptions = field(default_factory=lambda: GraphOptions(obs_correlation=0.15,
-                                                                     range_scale_sigma=range_scale_sigma()))
+    graph: GraphOptions = field(default_factory=lambda: GraphOptions(range_scale_sigma=range_scale_sigma()))
     method: str = "isam2"
     min_pairs: int = 2
     merge_max_m: float = 1.0
@@ -176,7 +176,10 @@ def build_map(pairs, *, odometry=None, options: MapOptions | None = None, names=
         problem, est = _solve(pairs, tracks, odometry, opts)
     if names is None:
         names = [p.image if p is not None else "" for p in pairs]
-    # the merge above compares nearby trees (a common scale error cancels); the map's σ carry it
+    # the merge above compares nearby trees (a common scale error cancels, and so does a trunk's
+    # own error for two copies of one tree); the map's σ carry both
+    if opts.graph.shared_errors:
+        est = with_shared_errors(est, pairs, tracks.tree_of)
     est = with_scale_uncertainty(est, problem.range_scale_sigma)
     return _read_map(pairs, tracks, problem, est, opts, list(names))
 

@@ -6,6 +6,18 @@ stereo fix's error is an ellipse along the ray from the camera's foot point (ran
 disparity) and across it (the bottom-midpoint's column): Σ = R diag(σ_r², σ_t²) Rᵀ with R the
 ray's direction. ``σ_x² + σ_z² = σ_r² + σ_t²`` gives σ_t from the three σ of the fix. The axis
 is the contact pushed back by the radius along the ray, so half the diameter's σ adds to σ_r.
+
+Part of each σ is the TRUNK's, not the pair's: the front surface's depth behind the band the
+disparity is measured on (locate's surface term, ``sigma_surface_frac`` × radius) and where the
+silhouette's edges lie on the bark (the diameter's model term) are the same from every pair, so
+a tree's observations share that error and fusing them does not average it away. Measured on
+simulated drives (exact boxes, per tree: the mean error of its observations closer than 7 m
+minus the per-pair scatter's share, a one-way random-effects split), the shared part is
+:data:`SHARED_RANGE_REL` of the radius along the ray and :data:`SHARED_TANGENT_REL` across it.
+An observation carries its total σ (``cov_m2``, ``sigma_range_m``, ``sigma_tangent_m``: what
+one pair's fix is off by, for tracking) and the shared part of each (``shared_range_m``,
+``shared_tangent_m``): the map's factors take the rest, the per-pair noise, and the fused
+tree gets the shared part once (:mod:`stereoloc.mapping.shared`).
 """
 from __future__ import annotations
 
@@ -14,11 +26,27 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["PairObservations", "observations_from_fixes", "DIAMETER_SIGMA_REL"]
+from ..locate_options import LocateOptions
+
+_SURFACE_FRAC = LocateOptions().sigma_surface_frac
+
+__all__ = ["PairObservations", "observations_from_fixes", "DIAMETER_SIGMA_REL", "SHARED_RANGE_REL",
+           "SHARED_TANGENT_REL"]
 
 #: Relative σ of a box-width diameter beyond the box-edge noise (silhouette vs. the cylinder,
 #: bark texture): a model term, kept explicit.
 DIAMETER_SIGMA_REL = 0.05
+
+#: σ of the error a tree's observations share along the ray, relative to its radius: measured
+#: 0.159 / 0.167 of the true radius at 640x360 / 1280x720 (observations closer than 7 m on the
+#: tuning drives, 8 / 2 drives, 99 / 24 trees; docs/mapping.md). It replaces locate's surface
+#: term (0.2 r, counted there as the pair's own noise) and the diameter's model term in the
+#: range σ.
+SHARED_RANGE_REL = 0.16
+
+#: σ of the error a tree's observations share across the ray (where the silhouette's middle lies
+#: on the trunk), relative to its radius: measured 0.035 / 0.029 (as above).
+SHARED_TANGENT_REL = 0.034
 
 
 def _ro(a, dtype=float):
@@ -44,8 +72,11 @@ class PairObservations:
     range_m, bearing_rad : (K,) float
         Polar form of ``xz_m`` from G's origin; bearing ``atan2(x, z)`` (> 0 to the right).
     sigma_range_m, sigma_tangent_m : (K,) float
-        σ along and across the ray.
+        σ along and across the ray (the pair's noise and the trunk's shared part together).
     diameter_m, sigma_diameter_m : (K,) float
+    shared_range_m, shared_tangent_m : (K,) float or None
+        The part of ``sigma_range_m`` / ``sigma_tangent_m`` that every observation of the same
+        tree shares (fully correlated between pairs); None: none.
     """
 
     pair: int
@@ -59,13 +90,16 @@ class PairObservations:
     sigma_tangent_m: np.ndarray
     diameter_m: np.ndarray
     sigma_diameter_m: np.ndarray
+    shared_range_m: np.ndarray | None = None
+    shared_tangent_m: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(len(self.fix_index))
 
 
 def observations_from_fixes(pair: int, image: str, fixes, *, focal_px: float, box_sigma_px: float = 0.5,
-                            sigma_floor_m: float = 0.002, use_truncated: bool = False) -> PairObservations:
+                            sigma_floor_m: float = 0.002, use_truncated: bool = False,
+                            surface_frac: float = _SURFACE_FRAC) -> PairObservations:
     """The ``ok`` fixes of one pair with a finite axis as observations.
 
     A ``truncated`` box (touching the image border) is left out unless ``use_truncated``: its
@@ -80,7 +114,11 @@ def observations_from_fixes(pair: int, image: str, fixes, *, focal_px: float, bo
     box_sigma_px : float
         σ of one box edge (as in LocateOptions).
     sigma_floor_m : float
-        Lower bound of σ_r and σ_t (numerical safety for the information matrices).
+        Lower bound of the pair's own part of σ_r and σ_t (numerical safety for the
+        information matrices).
+    surface_frac : float
+        Locate's surface term (``LocateOptions.sigma_surface_frac``), which the fixes' range σ
+        holds and the shared part replaces.
     """
     rows = []
     for k, f in enumerate(fixes):
@@ -102,7 +140,15 @@ def observations_from_fixes(pair: int, image: str, fixes, *, focal_px: float, bo
                          + (DIAMETER_SIGMA_REL * diam) ** 2 + (diam * sd / np.maximum(dist, 1e-6)) ** 2)
     s_r = np.sqrt(sd ** 2 + np.where(np.isfinite(s_diam), s_diam / 2.0, 0.0) ** 2)
     s_t = np.sqrt(np.clip(sx ** 2 + sz ** 2 - sd ** 2, 0.0, None))
-    s_r, s_t = np.maximum(s_r, sigma_floor_m), np.maximum(s_t, sigma_floor_m)
+    # the trunk's part: out go locate's surface term and the diameter's model term (both per
+    # trunk, taken as the pair's noise there), in comes the measured shared part; the pair's own
+    # noise (disparity, box edges) is what is left, at least 30 % of the total as a safeguard
+    radius = np.where(np.isfinite(diam), diam / 2.0, 0.0)
+    own_r2 = s_r ** 2 - (float(surface_frac) * radius) ** 2 - (DIAMETER_SIGMA_REL * radius) ** 2
+    own_r = np.sqrt(np.maximum(own_r2, (0.3 * s_r) ** 2))
+    own_r, own_t = np.maximum(own_r, sigma_floor_m), np.maximum(s_t, sigma_floor_m)
+    sh_r, sh_t = SHARED_RANGE_REL * radius, SHARED_TANGENT_REL * radius
+    s_r, s_t = np.hypot(own_r, sh_r), np.hypot(own_t, sh_t)
     # ray direction in (x, z): (sin b, cos b); across: (cos b, -sin b)
     e_r = np.stack([np.sin(bearing), np.cos(bearing)], axis=1)
     e_t = np.stack([np.cos(bearing), -np.sin(bearing)], axis=1)
@@ -111,4 +157,4 @@ def observations_from_fixes(pair: int, image: str, fixes, *, focal_px: float, bo
     return PairObservations(pair=int(pair), image=str(image), fix_index=_ro(k, int), xz_m=_ro(np.stack([ax, az], 1)),
                             cov_m2=_ro(cov), range_m=_ro(rng_m), bearing_rad=_ro(bearing),
                             sigma_range_m=_ro(s_r), sigma_tangent_m=_ro(s_t), diameter_m=_ro(diam),
-                            sigma_diameter_m=_ro(s_diam))
+                            sigma_diameter_m=_ro(s_diam), shared_range_m=_ro(sh_r), shared_tangent_m=_ro(sh_t))
