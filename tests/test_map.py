@@ -167,6 +167,126 @@ def test_shared_tree_covariance_of_a_tree_seen_straight_ahead():
     np.testing.assert_array_equal(add[1], np.zeros((2, 2)))       # a tree never seen
 
 
+def _narrowed(pairs, rng, frac=0.3):
+    """``pairs`` with a share ``frac`` of the observations partly hidden: the box narrower by δ
+    (2-8 cm of the 20 cm trunk), its middle off by up to δ/2 across the ray and the axis up to
+    δ/2 short along it (the contact pushed back by half the narrower width), σ unchanged."""
+    from dataclasses import replace
+
+    out = []
+    for o in pairs:
+        n = len(o)
+        hid = rng.uniform(size=n) < frac
+        delta = np.where(hid, rng.uniform(0.02, 0.08, n), 0.0)
+        er = np.stack([np.sin(o.bearing_rad), np.cos(o.bearing_rad)], 1)
+        et = np.stack([np.cos(o.bearing_rad), -np.sin(o.bearing_rad)], 1)
+        q = o.xz_m - er * (delta / 2 * rng.uniform(0, 1, n))[:, None] + et * (delta / 2 * rng.uniform(-1, 1, n))[:, None]
+        out.append(replace(o, xz_m=q, range_m=np.linalg.norm(q, axis=1), bearing_rad=np.arctan2(q[:, 0], q[:, 1]),
+                           diameter_m=o.diameter_m - delta + rng.normal(0, 0.004, n),
+                           sigma_diameter_m=np.full(n, 0.005)))
+    return out
+
+
+def test_partly_hidden_trunks_are_found_by_their_narrower_boxes():
+    """30 % of the observations narrower than their tree and off by up to half the missing
+    width: with the width check the map's σ cover them (RMS err/σ near 1: measured 1.09); without
+    it their σ are too small (1.75)."""
+    z_on, z_off = [], []
+    for seed in range(12):
+        rng = np.random.default_rng(700 + seed)
+        trees, poses, pairs = _synthetic(rng, sigma_r=0.01, sigma_t=0.002)
+        pairs = _narrowed(pairs, rng)
+        for check, z in ((True, z_on), (False, z_off)):
+            m = build_map(pairs, options=MapOptions(graph=GraphOptions(range_scale_sigma=0.0), width_check=check,
+                                                    scatter_gate=None))
+            z.append(_tree_z(m, trees))
+    zr_on = float(np.sqrt(np.mean(np.concatenate(z_on) ** 2)))
+    zr_off = float(np.sqrt(np.mean(np.concatenate(z_off) ** 2)))
+    assert 0.75 < zr_on < 1.3, zr_on
+    assert zr_off > 1.5, zr_off
+
+
+def test_width_deficits_against_the_trees_upper_quartile_width():
+    from stereoloc.mapping.occlusion import width_deficits, with_width_check
+
+    def obs(i, diam):
+        k = len(diam)
+        xz = np.tile([1.5, 5.0], (k, 1)) + np.arange(k)[:, None] * [0.0, 2.0]
+        b = np.arctan2(xz[:, 0], xz[:, 1])
+        return PairObservations(i, str(i), np.arange(k), xz, np.tile(np.diag([0.01 ** 2, 0.02 ** 2]), (k, 1, 1)),
+                                np.linalg.norm(xz, axis=1), b, np.full(k, 0.02), np.full(k, 0.01), np.array(diam, float),
+                                np.full(k, 0.01))
+    # tree 0 seen 4 times (widths 0.20, 0.20, 0.20, 0.15: its width 0.20, the 0.15 box 5 σ narrower);
+    # tree 1 twice (too few for a reference width); tree 2 four times within 1 σ (0.195 vs 0.20)
+    pairs = [obs(0, [0.20, 0.30, 0.20]), obs(1, [0.20, 0.31, 0.195]), obs(2, [0.20, 0.20]), obs(3, [0.15, 0.20]), None]
+    tree_of = [np.array([0, 1, 2]), np.array([0, 1, 2]), np.array([0, 2]), np.array([0, 2]), np.array([], int)]
+    d = width_deficits(pairs, tree_of, 3)
+    assert d[4] is None
+    np.testing.assert_allclose(np.concatenate(d[:4]), [0, 0, 0, 0, 0, 0, 0, 0, 0.05, 0], atol=1e-12)
+    checked = with_width_check(pairs, tree_of, 3)
+    assert checked[0] is pairs[0] and checked[4] is None
+    o, c = pairs[3], checked[3]
+    # half the missing width in quadrature, along and across the ray; the whole width on the diameter's σ
+    np.testing.assert_allclose(c.cov_m2[0], o.cov_m2[0] + 0.025 ** 2 * np.eye(2), atol=1e-15)
+    assert c.sigma_range_m[0] == pytest.approx(math.hypot(0.02, 0.025))
+    assert c.sigma_tangent_m[0] == pytest.approx(math.hypot(0.01, 0.025))
+    assert c.sigma_diameter_m[0] == pytest.approx(math.hypot(0.01, 0.05))
+    np.testing.assert_array_equal(c.cov_m2[1], o.cov_m2[1])
+    np.testing.assert_array_equal(c.xz_m, o.xz_m)
+
+
+def _biased(pairs, rng, trees_biased, sigma_m):
+    """``pairs`` whose observations of the trees ``trees_biased`` (indices into ``_trees()``, the
+    observations' ``fix_index``) are off along their rays by ``sigma_m`` × (ξ + η): ξ drawn once
+    per tree (what the pairs share), η per observation (what changes with the view), σ unchanged."""
+    from dataclasses import replace
+
+    xi = rng.normal(0, 1, 64)
+    out = []
+    for o in pairs:
+        hit = np.isin(o.fix_index, trees_biased)
+        shift = np.where(hit, sigma_m * (xi[o.fix_index] + rng.normal(0, 1, len(o))), 0.0)
+        er = np.stack([np.sin(o.bearing_rad), np.cos(o.bearing_rad)], 1)
+        q = o.xz_m + er * shift[:, None]
+        out.append(replace(o, xz_m=q, range_m=np.linalg.norm(q, axis=1), bearing_rad=np.arctan2(q[:, 0], q[:, 1])))
+    return out
+
+
+def test_excess_scatter_of_a_trees_observations_is_in_its_sigma():
+    """A quarter of the trees have an error that is half shared by their observations and half
+    changing from view to view (σ 2 cm each, against 1.5 cm of own noise): the excess scatter
+    finds those trees (and hardly any other) and their σ then cover them; without it the map's
+    σ are too small."""
+    from stereoloc.mapping import excess_scatter, read_estimate, solve
+
+    biased = np.arange(0, 28, 4)
+    z_on, z_off, hits, false, n_biased, n_clean = [], [], 0, 0, 0, 0
+    for seed in range(12):
+        rng = np.random.default_rng(900 + seed)
+        trees, poses, pairs = _synthetic(rng, sigma_r=0.015, sigma_t=0.003)
+        pairs = _biased(pairs, rng, biased, 0.02)
+        for gate, z in ((0.95, z_on), (None, z_off)):
+            opts = MapOptions(graph=GraphOptions(range_scale_sigma=0.0), width_check=False, scatter_gate=gate)
+            z.append(_tree_z(build_map(pairs, options=opts), trees))
+        tr = track(pairs)
+        problem = build_graph(pairs, tr)
+        tau = excess_scatter(pairs, tr.tree_of, read_estimate(problem, solve(problem)), gate_p=0.95)
+        truth_of = {}
+        for o, ids in zip(pairs, tr.tree_of):
+            truth_of.update(zip(ids.tolist(), o.fix_index.tolist()))
+        is_biased = np.isin([truth_of[j] for j in range(tr.n_trees)], biased)
+        hits += int(np.sum(tau[is_biased, 0] > 0.005))
+        false += int(np.sum(tau[~is_biased, 0] > 0.005))
+        n_biased += int(is_biased.sum())
+        n_clean += int((~is_biased).sum())
+    zr_on = float(np.sqrt(np.mean(np.concatenate(z_on) ** 2)))
+    zr_off = float(np.sqrt(np.mean(np.concatenate(z_off) ** 2)))
+    assert 0.75 < zr_on < 1.3, zr_on                  # measured 1.14
+    assert zr_off > 1.4, zr_off                       # measured 1.58
+    # measured: 28 of the 49 biased trees (those seen often enough to show it), 1 of 132 others
+    assert hits >= 0.4 * n_biased and false <= 0.05 * n_clean, (hits, n_biased, false, n_clean)
+
+
 def test_with_scale_uncertainty_adds_the_scaled_map_covariance():
     from stereoloc.mapping import MapEstimate, with_scale_uncertainty
 

@@ -19,14 +19,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..tracking.motion import rotation
+from ..tracking.motion import local_from_map, rotation
 from .graph import own_sigmas
 from .solve import MapEstimate
 
-__all__ = ["shared_tree_covariance", "with_shared_errors"]
+__all__ = ["excess_scatter", "shared_tree_covariance", "with_shared_errors"]
 
 
-def shared_tree_covariance(pairs, tree_of, headings_rad, n_trees: int) -> np.ndarray:
+def shared_tree_covariance(pairs, tree_of, headings_rad, n_trees: int, tree_extra=None) -> np.ndarray:
     """Per tree, the covariance (m²) its observations' shared error adds to the fused position.
 
     Parameters
@@ -35,6 +35,9 @@ def shared_tree_covariance(pairs, tree_of, headings_rad, n_trees: int) -> np.nda
     tree_of : sequence of (K_i,) int, per pair the tree of each observation (-1: none)
     headings_rad : (N,) float, each pair's heading in M (NaN for a pair without a pose)
     n_trees : int
+    tree_extra : (n_trees, 2) float, optional
+        Per tree a further shared σ (m) along and across the rays of all its observations (in
+        quadrature with theirs): :func:`excess_scatter`.
 
     Returns
     -------
@@ -43,7 +46,7 @@ def shared_tree_covariance(pairs, tree_of, headings_rad, n_trees: int) -> np.nda
     A = np.zeros((n_trees, 2, 2))
     G = np.zeros((n_trees, 2, 2))               # columns: along-ray and across parts of A g
     for obs, ids, h in zip(pairs, tree_of, headings_rad):
-        if obs is None or not len(obs) or obs.shared_range_m is None or not np.isfinite(h):
+        if obs is None or not len(obs) or not np.isfinite(h):
             continue
         keep = np.asarray(ids) >= 0
         if not keep.any():
@@ -58,9 +61,13 @@ def shared_tree_covariance(pairs, tree_of, headings_rad, n_trees: int) -> np.nda
         # information of the pair's own noise, the graph factors' (the ray model in M)
         W = (e_r[:, :, None] * e_r[:, None] / own_r2[:, None, None]
              + e_t[:, :, None] * e_t[:, None] / own_t2[:, None, None])
+        sh_r, sh_t = ((obs.shared_range_m[keep], obs.shared_tangent_m[keep]) if obs.shared_range_m is not None
+                      else (np.zeros(len(j)), np.zeros(len(j))))
+        if tree_extra is not None:
+            sh_r, sh_t = np.hypot(sh_r, tree_extra[j, 0]), np.hypot(sh_t, tree_extra[j, 1])
         np.add.at(A, j, W)
-        np.add.at(G, j, np.stack([W @ e_r[..., None] * obs.shared_range_m[keep, None, None],
-                                  W @ e_t[..., None] * obs.shared_tangent_m[keep, None, None]], 2)[..., 0])
+        np.add.at(G, j, np.stack([W @ e_r[..., None] * sh_r[:, None, None],
+                                  W @ e_t[..., None] * sh_t[:, None, None]], 2)[..., 0])
     out = np.zeros((n_trees, 2, 2))
     seen = np.linalg.det(A) > 0
     g = np.linalg.solve(A[seen], G[seen])          # (T, 2, 2): columns g_r, g_t
@@ -68,7 +75,53 @@ def shared_tree_covariance(pairs, tree_of, headings_rad, n_trees: int) -> np.nda
     return out
 
 
-def with_shared_errors(est: MapEstimate, pairs, tree_of) -> MapEstimate:
-    """``est`` with each tree's shared observation error in its covariance (see the module)."""
-    add = shared_tree_covariance(pairs, tree_of, est.poses[:, 2], len(est.tree_xz))
+def excess_scatter(pairs, tree_of, est: MapEstimate, *, gate_p: float = 0.0) -> np.ndarray:
+    """Per tree, the σ (m) along and across the rays of the scatter of its observations about
+    the fused tree beyond their own noise: the DerSimonian-Laird random-effects estimate
+    ``τ² = max(0, Q - (n - 1)) / (S1 - S2 / S1)`` with ``Q = Σ w_k res_k²``, ``w_k`` = 1 / own σ²,
+    ``S1 = Σ w_k``, ``S2 = Σ w_k²``, per direction; 0 for a tree seen fewer than 3 times, and
+    where ``Q`` is below the ``gate_p`` quantile of χ² with ``n - 1`` degrees of freedom (the
+    truncation at 0 alone gives a tree without any excess a positive τ² half the time).
+
+    An error that belongs to the trunk and to where it is seen from (a stake or weeds beside it,
+    biasing the disparity or the edges as the view changes) scatters the observations more than
+    their own noise, and its mean over the pairs does not average away: it is taken as shared
+    with this σ.
+
+    Returns
+    -------
+    (n_trees, 2) float
+    """
+    n = len(est.tree_xz)
+    acc = np.zeros((n, 2, 4))                  # per direction: n, Σw, Σw², Σw res²
+    for obs, ids, pose in zip(pairs, tree_of, est.poses):
+        if obs is None or not len(obs) or not np.all(np.isfinite(pose)):
+            continue
+        ids = np.asarray(ids)
+        keep = (ids >= 0) & np.all(np.isfinite(est.tree_xz[np.clip(ids, 0, None)]), axis=1)
+        if not keep.any():
+            continue
+        j = ids[keep]
+        res = obs.xz_m[keep] - local_from_map(pose, est.tree_xz[j])
+        b = obs.bearing_rad[keep]
+        along = res[:, 0] * np.sin(b) + res[:, 1] * np.cos(b)
+        across = res[:, 0] * np.cos(b) - res[:, 1] * np.sin(b)
+        own_r, own_t = own_sigmas(obs)
+        for d, (r_k, s_k) in enumerate(((along, own_r[keep]), (across, own_t[keep]))):
+            w = 1.0 / s_k ** 2
+            np.add.at(acc[:, d], j, np.stack([np.ones_like(w), w, w * w, w * r_k * r_k], 1))
+    cnt, s1, s2, q = np.moveaxis(acc, 2, 0)
+    from scipy.stats import chi2
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        tau2 = np.maximum(q - (cnt - 1.0), 0.0) / (s1 - s2 / s1)
+        gate = chi2.ppf(gate_p, np.maximum(cnt - 1.0, 1.0)) if gate_p > 0 else 0.0
+    return np.sqrt(np.where((cnt >= 3) & np.isfinite(tau2) & (q > gate), tau2, 0.0))
+
+
+def with_shared_errors(est: MapEstimate, pairs, tree_of, *, scatter_gate: float | None = 0.95) -> MapEstimate:
+    """``est`` with each tree's shared observation error in its covariance (see the module);
+    with ``scatter_gate`` (not None) also its excess scatter (:func:`excess_scatter`, that gate)."""
+    extra = excess_scatter(pairs, tree_of, est, gate_p=scatter_gate) if scatter_gate is not None else None
+    add = shared_tree_covariance(pairs, tree_of, est.poses[:, 2], len(est.tree_xz), extra)
     return MapEstimate(est.poses, est.pose_cov, est.tree_xz, est.tree_cov + add)

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..tracking import TrackOptions, Tracks, track
 from .graph import GraphOptions, build_graph, range_scale_sigma
+from .occlusion import with_width_check
 from .rows import RowsResult, fit_rows, inventory
 from .shared import with_shared_errors
 from .solve import read_estimate, solve, with_scale_uncertainty
@@ -39,6 +40,8 @@ class MapOptions:
     merge_floor_m: float = 0.05
     rows_ransac_m: float = 0.3
     confirm_max_m: float = 12.0
+    width_check: bool = True
+    scatter_gate: float | None = 0.95
 
 
 @dataclass(frozen=True)
@@ -167,19 +170,22 @@ def build_map(pairs, *, odometry=None, options: MapOptions | None = None, names=
     observations' ``image``; "" for a failed pair).
     """
     opts = options or MapOptions()
+    if names is None:
+        names = [p.image if p is not None else "" for p in pairs]
     tracks = track(pairs, odometry=odometry, options=opts.track)
-    problem, est = _solve(pairs, tracks, odometry, opts)
+    checked = with_width_check(pairs, tracks.tree_of, tracks.n_trees) if opts.width_check else pairs
+    problem, est = _solve(checked, tracks, odometry, opts)
     tracks2, merged = merge_duplicates(tracks, est.tree_xz, est.tree_cov, max_m=opts.merge_max_m,
                                        chi2=opts.merge_chi2, floor_m=opts.merge_floor_m)
     if merged:
         tracks = replace(tracks2, poses=np.where(np.isfinite(est.poses), est.poses, tracks.poses))
-        problem, est = _solve(pairs, tracks, odometry, opts)
-    if names is None:
-        names = [p.image if p is not None else "" for p in pairs]
+        checked = with_width_check(pairs, tracks.tree_of, tracks.n_trees) if opts.width_check else pairs
+        problem, est = _solve(checked, tracks, odometry, opts)
+    pairs = checked
     # the merge above compares nearby trees (a common scale error cancels, and so does a trunk's
     # own error for two copies of one tree); the map's σ carry both
     if opts.graph.shared_errors:
-        est = with_shared_errors(est, pairs, tracks.tree_of)
+        est = with_shared_errors(est, pairs, tracks.tree_of, scatter_gate=opts.scatter_gate)
     est = with_scale_uncertainty(est, problem.range_scale_sigma)
     return _read_map(pairs, tracks, problem, est, opts, list(names))
 

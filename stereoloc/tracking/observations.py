@@ -99,7 +99,8 @@ class PairObservations:
 
 def observations_from_fixes(pair: int, image: str, fixes, *, focal_px: float, box_sigma_px: float = 0.5,
                             sigma_floor_m: float = 0.002, use_truncated: bool = False,
-                            surface_frac: float = _SURFACE_FRAC) -> PairObservations:
+                            surface_frac: float = _SURFACE_FRAC, shared_range_rel: float = SHARED_RANGE_REL,
+                            shared_tangent_rel: float = SHARED_TANGENT_REL) -> PairObservations:
     """The ``ok`` fixes of one pair with a finite axis as observations.
 
     A ``truncated`` box (touching the image border) is left out unless ``use_truncated``: its
@@ -119,6 +120,8 @@ def observations_from_fixes(pair: int, image: str, fixes, *, focal_px: float, bo
     surface_frac : float
         Locate's surface term (``LocateOptions.sigma_surface_frac``), which the fixes' range σ
         holds and the shared part replaces.
+    shared_range_rel, shared_tangent_rel : float
+        The shared part along and across the ray, relative to the radius.
     """
     rows = []
     for k, f in enumerate(fixes):
@@ -147,7 +150,7 @@ def observations_from_fixes(pair: int, image: str, fixes, *, focal_px: float, bo
     own_r2 = s_r ** 2 - (float(surface_frac) * radius) ** 2 - (DIAMETER_SIGMA_REL * radius) ** 2
     own_r = np.sqrt(np.maximum(own_r2, (0.3 * s_r) ** 2))
     own_r, own_t = np.maximum(own_r, sigma_floor_m), np.maximum(s_t, sigma_floor_m)
-    sh_r, sh_t = SHARED_RANGE_REL * radius, SHARED_TANGENT_REL * radius
+    sh_r, sh_t = float(shared_range_rel) * radius, float(shared_tangent_rel) * radius
     s_r, s_t = np.hypot(own_r, sh_r), np.hypot(own_t, sh_t)
     # ray direction in (x, z): (sin b, cos b); across: (cos b, -sin b)
     e_r = np.stack([np.sin(bearing), np.cos(bearing)], axis=1)
