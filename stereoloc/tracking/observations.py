@@ -7,17 +7,22 @@ disparity) and across it (the bottom-midpoint's column): Σ = R diag(σ_r², σ_
 ray's direction. ``σ_x² + σ_z² = σ_r² + σ_t²`` gives σ_t from the three σ of the fix. The axis
 is the contact pushed back by the radius along the ray, so half the diameter's σ adds to σ_r.
 
-Part of each σ is the TRUNK's, not the pair's: the front surface's depth behind the band the
-disparity is measured on (locate's surface term, ``sigma_surface_frac`` × radius) and where the
-silhouette's edges lie on the bark (the diameter's model term) are the same from every pair, so
-a tree's observations share that error and fusing them does not average it away. Measured on
-simulated drives (exact boxes, per tree: the mean error of its observations closer than 7 m
-minus the per-pair scatter's share, a one-way random-effects split), the shared part is
-:data:`SHARED_RANGE_REL` of the radius along the ray and :data:`SHARED_TANGENT_REL` across it.
+Part of locate's range σ is not the pair's noise: its surface term (``sigma_surface_frac`` × radius,
+the front surface's depth behind the band) and the diameter's model term describe the trunk, the
+same from every pair, so fusing a tree's observations as if they were independent would count
+them n times over. The map's factors take the rest, the pair's own noise (disparity, box edges):
+measured on the tuning drives, the scatter of a tree's observations about their mean is 1.07-1.10
+of that own σ at 3-9 m at 640x360 (0.70-0.78 at 1280x720, 1.08 at 9-12 m). What a tree's
+observations really share was measured per tree (the mean error of its observations minus the
+per-pair scatter's share, a one-way random-effects split): 0.10 / 0.05 of the radius along the
+ray and about 0 across it for trees without a stake beside them (640x360 / 1280x720, 86 / 79
+trees), 0.17-0.21 r along and 0.08 r across for the 15 % with one (18 / 6 trees). So a constant
+per-trunk part (:data:`SHARED_RANGE_REL`, :data:`SHARED_TANGENT_REL`, here 0) is not what
+describes them: most trees share little, a few (an occluder beside the trunk) a lot, and those
+show it as a scatter beyond their own noise (:func:`stereoloc.mapping.shared.excess_scatter`).
 An observation carries its total σ (``cov_m2``, ``sigma_range_m``, ``sigma_tangent_m``: what
 one pair's fix is off by, for tracking) and the shared part of each (``shared_range_m``,
-``shared_tangent_m``): the map's factors take the rest, the per-pair noise, and the fused
-tree gets the shared part once (:mod:`stereoloc.mapping.shared`).
+``shared_tangent_m``): the fused tree gets the shared part once (:mod:`stereoloc.mapping.shared`).
 """
 from __future__ import annotations
 
@@ -37,16 +42,16 @@ __all__ = ["PairObservations", "observations_from_fixes", "DIAMETER_SIGMA_REL", 
 #: bark texture): a model term, kept explicit.
 DIAMETER_SIGMA_REL = 0.05
 
-#: σ of the error a tree's observations share along the ray, relative to its radius: measured
-#: 0.159 / 0.167 of the true radius at 640x360 / 1280x720 (observations closer than 7 m on the
-#: tuning drives, 8 / 2 drives, 99 / 24 trees; docs/mapping.md). It replaces locate's surface
-#: term (0.2 r, counted there as the pair's own noise) and the diameter's model term in the
-#: range σ.
-SHARED_RANGE_REL = 0.16
+#: σ of the error a tree's observations share along the ray, relative to its radius, taken as a
+#: constant of every trunk: 0. Measured 0.10 / 0.05 r (640x360 / 1280x720) for the trees without
+#: an occluder beside them, which their own σ at 1280x720 already over-states by more than that;
+#: adding 0.05 r made the tuning drives' err/σ 0.92 / 0.81 on average instead of 0.98 / 1.05
+#: (docs/mapping.md). The trunks that do share an error are found by their scatter instead.
+SHARED_RANGE_REL = 0.0
 
-#: σ of the error a tree's observations share across the ray (where the silhouette's middle lies
-#: on the trunk), relative to its radius: measured 0.035 / 0.029 (as above).
-SHARED_TANGENT_REL = 0.034
+#: σ of the error a tree's observations share across the ray, relative to its radius: 0 (measured
+#: 0.00 / 0.01 r without an occluder beside the trunk, as above).
+SHARED_TANGENT_REL = 0.0
 
 
 def _ro(a, dtype=float):
