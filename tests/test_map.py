@@ -404,14 +404,11 @@ def _drive(name: str, seed: int, n: int = 20, size=(1280, 720)):
 # by the first author; 14 was then a tuning seed of the range scale σ (docs/mapping.md: judge seeds
 # 61-68; 70-75 after the silhouette fixes)
 DRIVE_CASES = [("level", 13), ("pitched-low-light", 14)]
-# A target of issue 15 that is NOT met (the issue stays open), kept as a strict expected failure
-# with what was measured, so that a fix shows up as an XPASS that must be acted on:
-_SIGMA_NOT_MET = pytest.mark.xfail(strict=True, reason=(
-    "issue 15 open: RMS err/sigma 0.54 < 0.7 on this short (20-pair, 6.3 m) level drive at 1280x720: "
-    "the map's sigma is too large here (0.647 at 640x360), while the pitched low-light drive gives "
-    "1.33 and the 40-pair judge drives 63/64 1.08/0.85"))
 ACCURACY_CASES = DRIVE_CASES
-SIGMA_CASES = [pytest.param("level", 13, marks=_SIGMA_NOT_MET), ("pitched-low-light", 14)]
+# the σ calibration was a strict expected failure on seed 13 (err/σ 0.54 with the equicorrelation
+# ρ = 0.15: the σ too large); with the width check and the excess scatter in place of ρ it
+# measured 0.79 (docs/mapping.md, "The map's σ")
+SIGMA_CASES = DRIVE_CASES
 
 
 @pytest.mark.slow
