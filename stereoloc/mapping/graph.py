@@ -82,7 +82,8 @@ class GraphOptions:
       each observation's range σ is scaled by ``sqrt(1 + ρ (n - 1))`` for a tree seen ``n``
       times, so the fused σ is that of the mean of ``n`` equicorrelated measurements. The
       bearing (the box's column: independent pixel rounding per pair) is not inflated unless
-      ``bearing_correlation`` says so.
+      ``bearing_correlation`` says so. 0 by default: measured 0.05 at 640x360 and 0.42 at
+      1280x720 on the tuning drives, so no one ρ describes them (docs/mapping.md, "The map's σ").
     - ``odometry_sigma_m``, ``odometry_sigma_rel``, ``odometry_sigma_deg``: the given odometry's
       σ per step: ``sigma_m + sigma_rel * step`` on each of x and z, and on the heading.
     - ``weak_sigma_m``, ``weak_sigma_deg``: the weak motion prior without odometry.

@@ -1,12 +1,17 @@
 """The error a tree's observations share, in the fused tree's covariance.
 
-Part of every observation's error belongs to the trunk, not to the pair: the front surface's
-depth behind the band the disparity is measured on, and where the silhouette's edges lie on the
-bark, are the same from every pair (``shared_range_m``, ``shared_tangent_m`` of
-:class:`~stereoloc.tracking.observations.PairObservations`). Fusing a tree's observations
-averages the pairs' own noise but not that part, so the graph's factors carry only the pairs'
-noise (:func:`stereoloc.mapping.graph.build_graph`) and the shared part is added once to each
-tree's marginal here.
+Part of an observation's error can belong to the trunk, not to the pair: the same from every
+pair it is seen from, so fusing the tree's observations averages the pairs' own noise but not
+that part. The graph's factors carry only the pairs' own noise
+(:func:`stereoloc.mapping.graph.build_graph`) and the shared part is added once to each tree's
+marginal here. It has two sources: a constant part of every trunk (``shared_range_m``,
+``shared_tangent_m`` of :class:`~stereoloc.tracking.observations.PairObservations`; 0 by default,
+see there) and what a tree's own observations show (:func:`excess_scatter`): an occluder beside
+the trunk (a stake, weeds) biases the disparity and the edges by an amount that changes as the
+view moves, so those observations scatter beyond their own noise, and the mean of that bias over
+the pairs does not average away. Measured on the tuning drives: at 1280x720 the trees with a
+stake beside them shared 0.21 of the radius along the ray (0.05 for the others) and their
+observations' Q/dof had a median of 2.3 (0.6 for the others).
 
 A tree's fused position is (to first order) the information-weighted mean of its observations
 in M, ``p = A⁻¹ Σ_k W_k y_k`` with ``A = Σ_k W_k``. An error ``b`` common to all of them, seen

@@ -29,7 +29,11 @@ __all__ = ["MapOptions", "MapTree", "MapPose", "TreeMap", "build_map", "fuse_dia
 class MapOptions:
     """Tuning of :func:`build_map`; ``method`` is ``isam2`` (default) or ``lm``. The default
     ``graph.range_scale_sigma`` is :func:`~stereoloc.mapping.graph.range_scale_sigma` of a rig
-    without a calibration block (locate's part only): pass the rig's for a calibrated rig."""
+    without a calibration block (locate's part only): pass the rig's for a calibrated rig.
+    ``width_check``: inflate the σ of partly hidden observations, boxes narrower than their tree
+    (:mod:`stereoloc.mapping.occlusion`); ``scatter_gate``: the χ² quantile above which a tree's
+    excess scatter is added to its σ as an error its observations share
+    (:func:`stereoloc.mapping.shared.excess_scatter`), None: not at all."""
 
     track: TrackOptions = field(default_factory=TrackOptions)
     graph: GraphOptions = field(default_factory=lambda: GraphOptions(range_scale_sigma=range_scale_sigma()))
