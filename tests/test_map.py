@@ -26,10 +26,14 @@ def _poses(n=15):
     return [np.array([0.05 * math.sin(i / 3), 0.32 * i, math.radians(2.0 * math.sin(i / 4))]) for i in range(n)]
 
 
-def _synthetic(rng=None, sigma_r=0.02, sigma_t=0.005, scale=0.0):
+def _synthetic(rng=None, sigma_r=0.02, sigma_t=0.005, scale=0.0, shared=None):
     """Observations of a synthetic drive; noise-free without ``rng``; every range times
-    ``1 + scale`` (a common range scale error, bearings unchanged)."""
+    ``1 + scale`` (a common range scale error, bearings unchanged). ``shared=(σ_r, σ_t)``: each
+    tree's observations also share one error along and one across their rays (drawn once per
+    tree), declared in ``shared_range_m`` / ``shared_tangent_m`` and in the total σ."""
     trees, poses = _trees(), _poses()
+    xi = rng.normal(0, 1, (len(trees), 2)) if rng is not None and shared else np.zeros((len(trees), 2))
+    sh_r, sh_t = shared or (0.0, 0.0)
     pairs = []
     for i, p in enumerate(poses):
         loc = local_from_map(p, trees)
@@ -41,12 +45,15 @@ def _synthetic(rng=None, sigma_r=0.02, sigma_t=0.005, scale=0.0):
         et = np.stack([np.cos(b), -np.sin(b)], 1)
         if rng is not None:
             q = q + er * rng.normal(0, sigma_r, (len(q), 1)) + et * rng.normal(0, sigma_t, (len(q), 1))
+            q = q + er * sh_r * xi[vis, :1] + et * sh_t * xi[vis, 1:]
         q = q * (1.0 + scale)
-        cov = sigma_r ** 2 * er[:, :, None] * er[:, None] + sigma_t ** 2 * et[:, :, None] * et[:, None]
+        s_r, s_t = math.hypot(sigma_r, sh_r), math.hypot(sigma_t, sh_t)
+        cov = s_r ** 2 * er[:, :, None] * er[:, None] + s_t ** 2 * et[:, :, None] * et[:, None]
         n = len(vis)
+        extra = (np.full(n, sh_r), np.full(n, sh_t)) if shared else ()
         pairs.append(PairObservations(i, f"{i:06d}", vis, q, cov, np.linalg.norm(q, axis=1),
-                                      np.arctan2(q[:, 0], q[:, 1]), np.full(n, sigma_r), np.full(n, sigma_t),
-                                      np.full(n, 0.2), np.full(n, 0.01)))
+                                      np.arctan2(q[:, 0], q[:, 1]), np.full(n, s_r), np.full(n, s_t),
+                                      np.full(n, 0.2), np.full(n, 0.01), *extra))
     return trees, np.array(poses), pairs
 
 
@@ -127,6 +134,157 @@ def test_common_range_scale_error_is_in_the_map_sigma():
     zr0 = float(np.sqrt(np.mean(np.concatenate(without) ** 2)))
     assert 0.7 < zr < 1.4, zr
     assert zr0 > 2.0, zr0
+
+
+def test_shared_tree_error_is_in_the_map_sigma():
+    """Each tree's observations share an error (σ 1.5 cm along, 0.5 cm across the ray, drawn
+    per tree) on top of their own noise: with the shared part out of the factors and added to
+    the fused tree once, RMS err/σ of the trees is near 1; counting it as each pair's own noise
+    (the whole σ in the factors, nothing added) makes the σ too small."""
+    with_sh, as_own = [], []
+    for seed in range(12):
+        trees, poses, pairs = _synthetic(np.random.default_rng(500 + seed), shared=(0.015, 0.005))
+        for opts, out in ((GraphOptions(), with_sh), (GraphOptions(shared_errors=False), as_own)):
+            out.append(_tree_z(build_map(pairs, options=MapOptions(graph=opts)), trees))
+    zr = float(np.sqrt(np.mean(np.concatenate(with_sh) ** 2)))
+    zr0 = float(np.sqrt(np.mean(np.concatenate(as_own) ** 2)))
+    assert 0.8 < zr < 1.25, zr
+    assert zr0 > 1.3, zr0          # measured 1.42 (0.99 with the shared part)
+
+
+def test_shared_tree_covariance_of_a_tree_seen_straight_ahead():
+    """n observations along M's z axis with equal σ: the fused tree's range variance gains the
+    shared σ² whole (it does not average down), the across one its own."""
+    from stereoloc.mapping import shared_tree_covariance
+
+    n = 5
+    xz = np.tile([0.0, 4.0], (n, 1))
+    obs = [PairObservations(i, str(i), np.array([0]), xz[:1], np.diag([0.01 ** 2, 0.03 ** 2])[None],
+                            np.array([4.0]), np.array([0.0]), np.array([0.03]), np.array([0.01]), np.array([0.2]),
+                            np.array([0.01]), np.array([0.02]), np.array([0.004])) for i in range(n)]
+    add = shared_tree_covariance(obs + [None], [np.array([0])] * n + [np.array([], int)], np.zeros(n + 1), 2)
+    np.testing.assert_allclose(add[0], np.diag([0.004 ** 2, 0.02 ** 2]), atol=1e-15)
+    np.testing.assert_array_equal(add[1], np.zeros((2, 2)))       # a tree never seen
+
+
+def _narrowed(pairs, rng, frac=0.3):
+    """``pairs`` with a share ``frac`` of the observations partly hidden: the box narrower by δ
+    (2-8 cm of the 20 cm trunk), its middle off by up to δ/2 across the ray and the axis up to
+    δ/2 short along it (the contact pushed back by half the narrower width), σ unchanged."""
+    from dataclasses import replace
+
+    out = []
+    for o in pairs:
+        n = len(o)
+        hid = rng.uniform(size=n) < frac
+        delta = np.where(hid, rng.uniform(0.02, 0.08, n), 0.0)
+        er = np.stack([np.sin(o.bearing_rad), np.cos(o.bearing_rad)], 1)
+        et = np.stack([np.cos(o.bearing_rad), -np.sin(o.bearing_rad)], 1)
+        q = o.xz_m - er * (delta / 2 * rng.uniform(0, 1, n))[:, None] + et * (delta / 2 * rng.uniform(-1, 1, n))[:, None]
+        out.append(replace(o, xz_m=q, range_m=np.linalg.norm(q, axis=1), bearing_rad=np.arctan2(q[:, 0], q[:, 1]),
+                           diameter_m=o.diameter_m - delta + rng.normal(0, 0.004, n),
+                           sigma_diameter_m=np.full(n, 0.005)))
+    return out
+
+
+def test_partly_hidden_trunks_are_found_by_their_narrower_boxes():
+    """30 % of the observations narrower than their tree and off by up to half the missing
+    width: with the width check the map's σ cover them (RMS err/σ near 1: measured 1.09); without
+    it their σ are too small (1.75)."""
+    z_on, z_off = [], []
+    for seed in range(12):
+        rng = np.random.default_rng(700 + seed)
+        trees, poses, pairs = _synthetic(rng, sigma_r=0.01, sigma_t=0.002)
+        pairs = _narrowed(pairs, rng)
+        for check, z in ((True, z_on), (False, z_off)):
+            m = build_map(pairs, options=MapOptions(graph=GraphOptions(range_scale_sigma=0.0), width_check=check,
+                                                    scatter_gate=None))
+            z.append(_tree_z(m, trees))
+    zr_on = float(np.sqrt(np.mean(np.concatenate(z_on) ** 2)))
+    zr_off = float(np.sqrt(np.mean(np.concatenate(z_off) ** 2)))
+    assert 0.75 < zr_on < 1.3, zr_on
+    assert zr_off > 1.5, zr_off
+
+
+def test_width_deficits_against_the_trees_upper_quartile_width():
+    from stereoloc.mapping.occlusion import width_deficits, with_width_check
+
+    def obs(i, diam):
+        k = len(diam)
+        xz = np.tile([1.5, 5.0], (k, 1)) + np.arange(k)[:, None] * [0.0, 2.0]
+        b = np.arctan2(xz[:, 0], xz[:, 1])
+        return PairObservations(i, str(i), np.arange(k), xz, np.tile(np.diag([0.01 ** 2, 0.02 ** 2]), (k, 1, 1)),
+                                np.linalg.norm(xz, axis=1), b, np.full(k, 0.02), np.full(k, 0.01), np.array(diam, float),
+                                np.full(k, 0.01))
+    # tree 0 seen 4 times (widths 0.20, 0.20, 0.20, 0.15: its width 0.20, the 0.15 box 5 σ narrower);
+    # tree 1 twice (too few for a reference width); tree 2 four times within 1 σ (0.195 vs 0.20)
+    pairs = [obs(0, [0.20, 0.30, 0.20]), obs(1, [0.20, 0.31, 0.195]), obs(2, [0.20, 0.20]), obs(3, [0.15, 0.20]), None]
+    tree_of = [np.array([0, 1, 2]), np.array([0, 1, 2]), np.array([0, 2]), np.array([0, 2]), np.array([], int)]
+    d = width_deficits(pairs, tree_of, 3)
+    assert d[4] is None
+    np.testing.assert_allclose(np.concatenate(d[:4]), [0, 0, 0, 0, 0, 0, 0, 0, 0.05, 0], atol=1e-12)
+    checked = with_width_check(pairs, tree_of, 3)
+    assert checked[0] is pairs[0] and checked[4] is None
+    o, c = pairs[3], checked[3]
+    # half the missing width in quadrature, along and across the ray; the whole width on the diameter's σ
+    np.testing.assert_allclose(c.cov_m2[0], o.cov_m2[0] + 0.025 ** 2 * np.eye(2), atol=1e-15)
+    assert c.sigma_range_m[0] == pytest.approx(math.hypot(0.02, 0.025))
+    assert c.sigma_tangent_m[0] == pytest.approx(math.hypot(0.01, 0.025))
+    assert c.sigma_diameter_m[0] == pytest.approx(math.hypot(0.01, 0.05))
+    np.testing.assert_array_equal(c.cov_m2[1], o.cov_m2[1])
+    np.testing.assert_array_equal(c.xz_m, o.xz_m)
+
+
+def _biased(pairs, rng, trees_biased, sigma_m):
+    """``pairs`` whose observations of the trees ``trees_biased`` (indices into ``_trees()``, the
+    observations' ``fix_index``) are off along their rays by ``sigma_m`` × (ξ + η): ξ drawn once
+    per tree (what the pairs share), η per observation (what changes with the view), σ unchanged."""
+    from dataclasses import replace
+
+    xi = rng.normal(0, 1, 64)
+    out = []
+    for o in pairs:
+        hit = np.isin(o.fix_index, trees_biased)
+        shift = np.where(hit, sigma_m * (xi[o.fix_index] + rng.normal(0, 1, len(o))), 0.0)
+        er = np.stack([np.sin(o.bearing_rad), np.cos(o.bearing_rad)], 1)
+        q = o.xz_m + er * shift[:, None]
+        out.append(replace(o, xz_m=q, range_m=np.linalg.norm(q, axis=1), bearing_rad=np.arctan2(q[:, 0], q[:, 1])))
+    return out
+
+
+def test_excess_scatter_of_a_trees_observations_is_in_its_sigma():
+    """A quarter of the trees have an error that is half shared by their observations and half
+    changing from view to view (σ 2 cm each, against 1.5 cm of own noise): the excess scatter
+    finds those trees (and hardly any other) and their σ then cover them; without it the map's
+    σ are too small."""
+    from stereoloc.mapping import excess_scatter, read_estimate, solve
+
+    biased = np.arange(0, 28, 4)
+    z_on, z_off, hits, false, n_biased, n_clean = [], [], 0, 0, 0, 0
+    for seed in range(12):
+        rng = np.random.default_rng(900 + seed)
+        trees, poses, pairs = _synthetic(rng, sigma_r=0.015, sigma_t=0.003)
+        pairs = _biased(pairs, rng, biased, 0.02)
+        for gate, z in ((0.95, z_on), (None, z_off)):
+            opts = MapOptions(graph=GraphOptions(range_scale_sigma=0.0), width_check=False, scatter_gate=gate)
+            z.append(_tree_z(build_map(pairs, options=opts), trees))
+        tr = track(pairs)
+        problem = build_graph(pairs, tr)
+        tau = excess_scatter(pairs, tr.tree_of, read_estimate(problem, solve(problem)), gate_p=0.95)
+        truth_of = {}
+        for o, ids in zip(pairs, tr.tree_of):
+            truth_of.update(zip(ids.tolist(), o.fix_index.tolist()))
+        is_biased = np.isin([truth_of[j] for j in range(tr.n_trees)], biased)
+        hits += int(np.sum(tau[is_biased, 0] > 0.005))
+        false += int(np.sum(tau[~is_biased, 0] > 0.005))
+        n_biased += int(is_biased.sum())
+        n_clean += int((~is_biased).sum())
+    zr_on = float(np.sqrt(np.mean(np.concatenate(z_on) ** 2)))
+    zr_off = float(np.sqrt(np.mean(np.concatenate(z_off) ** 2)))
+    assert 0.75 < zr_on < 1.3, zr_on                  # measured 1.14
+    assert zr_off > 1.4, zr_off                       # measured 1.58
+    # measured: 28 of the 49 biased trees (those seen often enough to show it), 1 of 132 others
+    assert hits >= 0.4 * n_biased and false <= 0.05 * n_clean, (hits, n_biased, false, n_clean)
 
 
 def test_with_scale_uncertainty_adds_the_scaled_map_covariance():
@@ -246,14 +404,11 @@ def _drive(name: str, seed: int, n: int = 20, size=(1280, 720)):
 # by the first author; 14 was then a tuning seed of the range scale σ (docs/mapping.md: judge seeds
 # 61-68; 70-75 after the silhouette fixes)
 DRIVE_CASES = [("level", 13), ("pitched-low-light", 14)]
-# A target of issue 15 that is NOT met (the issue stays open), kept as a strict expected failure
-# with what was measured, so that a fix shows up as an XPASS that must be acted on:
-_SIGMA_NOT_MET = pytest.mark.xfail(strict=True, reason=(
-    "issue 15 open: RMS err/sigma 0.54 < 0.7 on this short (20-pair, 6.3 m) level drive at 1280x720: "
-    "the map's sigma is too large here (0.647 at 640x360), while the pitched low-light drive gives "
-    "1.33 and the 40-pair judge drives 63/64 1.08/0.85"))
 ACCURACY_CASES = DRIVE_CASES
-SIGMA_CASES = [pytest.param("level", 13, marks=_SIGMA_NOT_MET), ("pitched-low-light", 14)]
+# the σ calibration was a strict expected failure on seed 13 (err/σ 0.54 with the equicorrelation
+# ρ = 0.15: the σ too large); with the width check and the excess scatter in place of ρ it
+# measured 0.79 (docs/mapping.md, "The map's σ")
+SIGMA_CASES = DRIVE_CASES
 
 
 @pytest.mark.slow
