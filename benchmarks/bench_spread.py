@@ -68,7 +68,7 @@ def finder_locate_options():
     from stereoloc.detectors.stereo_finder import StereoTrunkFinder
     from stereoloc.localisation import LocateOptions
 
-    return LocateOptions(ground_ray_fallback=not StereoTrunkFinder.box_bottom_from_depth)
+    return LocateOptions().for_detector(StereoTrunkFinder)
 
 
 def score_scene(pair):

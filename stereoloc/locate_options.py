@@ -130,6 +130,15 @@ class LocateOptions:
     def replace(self, **changes) -> "LocateOptions":
         return replace(self, **changes)
 
+    def for_detector(self, detector) -> "LocateOptions":
+        """These options for the boxes of ``detector`` (an instance or its class): without the
+        ground-ray fallback when the detector puts a box's bottom at its own depth estimate
+        (``box_bottom_from_depth``: the stereo finder), since the fallback would return that
+        estimate as a measured ``ok`` row."""
+        if getattr(detector, "box_bottom_from_depth", False):
+            return self.replace(ground_ray_fallback=False)
+        return self
+
 
 def _is_number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and not math.isnan(v)

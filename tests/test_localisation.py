@@ -186,6 +186,17 @@ BAD_OPTIONS = {
 }
 
 
+def test_options_for_a_detector_that_places_box_bottoms_from_depth():
+    """The stereo finder's boxes are located without the ground-ray fallback (it would return
+    the finder's own depth as an ok row); a learned detector's keep the options as given."""
+    from stereoloc.detectors.stereo_finder import StereoTrunkFinder
+
+    opts = LocateOptions(box_sigma_px=0.7)
+    finder = opts.for_detector(StereoTrunkFinder)
+    assert finder.ground_ray_fallback is False and finder.box_sigma_px == 0.7
+    assert opts.for_detector(None) is opts and opts.for_detector(object()) is opts
+
+
 def test_every_option_is_validated():
     import dataclasses
 

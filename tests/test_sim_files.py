@@ -131,6 +131,7 @@ def test_cli_calib_bowed_board_and_looks(cli, tmp_path):
     for name, extra in runs.items():
         code, out, err = cli(*base, *extra, "-o", tmp_path / name)
         assert code == 0, err
+        assert ("look.json" in out) == (name != "flat"), out
     flat, bow = tmp_path / "flat", tmp_path / "bow"
     assert (flat / "board_poses.csv").read_bytes() == (bow / "board_poses.csv").read_bytes()
     moved = np.nanmax(np.abs(_corners(bow) - _corners(flat)))

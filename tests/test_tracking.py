@@ -5,11 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from stereoloc.localisation import TrunkFix
+from stereoloc.localisation import LocateOptions, TrunkFix
 from stereoloc.tracking import (associate, compose, estimate_motion, local_from_map, map_from_local,
                                 observations_from_fixes, relative, track, weighted_rigid_fit)
 from stereoloc.tracking.observations import (DIAMETER_SIGMA_REL, SHARED_RANGE_REL, SHARED_TANGENT_REL,
                                             PairObservations)
+
+SURFACE_FRAC = LocateOptions().sigma_surface_frac     # locate's trunk-surface term, relative to the radius
 
 
 def test_compose_relative_round_trip_and_heading_sign():
@@ -104,11 +106,11 @@ def test_observations_ray_covariance_and_filtering():
     assert math.sqrt(c0[0, 0]) == pytest.approx(math.hypot(0.01, sh_t))
     # along the ray: locate's σ and half the diameter's, with the trunk's terms (locate's surface
     # term and the diameter's model term) replaced by the measured shared part
-    own2 = 0.05 ** 2 + (obs.sigma_diameter_m[0] / 2) ** 2 - (0.2 * r) ** 2 - (DIAMETER_SIGMA_REL * r) ** 2
+    own2 = 0.05 ** 2 + (obs.sigma_diameter_m[0] / 2) ** 2 - (SURFACE_FRAC * r) ** 2 - (DIAMETER_SIGMA_REL * r) ** 2
     assert math.sqrt(c0[1, 1]) == pytest.approx(math.sqrt(own2 + sh_r ** 2))
     # the pair's own part and the shared part make up the total
     assert obs.sigma_range_m[0] ** 2 == pytest.approx(own2 + sh_r ** 2)
-    own2_3 = 0.02 ** 2 + 0.06 ** 2 + (obs.sigma_diameter_m[1] / 2) ** 2 - (0.2 * r) ** 2 - (DIAMETER_SIGMA_REL * r) ** 2
+    own2_3 = 0.02 ** 2 + 0.06 ** 2 + (obs.sigma_diameter_m[1] / 2) ** 2 - (SURFACE_FRAC * r) ** 2 - (DIAMETER_SIGMA_REL * r) ** 2
     assert np.trace(obs.cov_m2[1]) == pytest.approx(own2_3 + sh_r ** 2 + sh_t ** 2)
     # the major axis lies along the ray
     w, v = np.linalg.eigh(obs.cov_m2[1])

@@ -169,9 +169,7 @@ class LocateJob:
             dets = _read_box_file(bfile, left, left_path, check_size=size_ok)
         else:
             dets = list(det.detect_pair(left, right))
-        opts = self.options
-        if det is not None and getattr(det, "box_bottom_from_depth", False):
-            opts = opts.replace(ground_ray_fallback=False)
+        opts = self.options.for_detector(det)
         fixes = locate_pair(self.rig, left, right, dets, method=self.method, ground=self.ground,
                             rect=rect, image_name=name, mount=self.mount, options=opts)
         if self.annotate:

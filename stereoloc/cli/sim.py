@@ -221,7 +221,8 @@ def _run_calib(args) -> int:
     write_calib(views, rig, board, args.output, look=look)
     n_in = sum(int(np.isfinite(v.corners_left[:, 0]).sum()) for v in views)
     print(f"wrote {len(views)} calibration views of {board.describe()} to {args.output} "
-          f"({rig.image_size}, {n_in} true left corners in frame; corners.csv, board_poses.csv, rig.yaml, board.yaml)")
+          f"({rig.image_size}, {n_in} true left corners in frame; corners.csv, board_poses.csv, rig.yaml, board.yaml"
+          + (", look.json" if look is not None else "") + ")")
     return 0
 
 
