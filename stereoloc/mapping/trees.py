@@ -176,22 +176,26 @@ def build_map(pairs, *, odometry=None, options: MapOptions | None = None, names=
     opts = options or MapOptions()
     if names is None:
         names = [p.image if p is not None else "" for p in pairs]
+
+    def checked(tr):
+        """The observations with the width check against the trees of ``tr``."""
+        return with_width_check(pairs, tr.tree_of, tr.n_trees) if opts.width_check else pairs
+
     tracks = track(pairs, odometry=odometry, options=opts.track)
-    checked = with_width_check(pairs, tracks.tree_of, tracks.n_trees) if opts.width_check else pairs
-    problem, est = _solve(checked, tracks, odometry, opts)
+    obs = checked(tracks)
+    problem, est = _solve(obs, tracks, odometry, opts)
     tracks2, merged = merge_duplicates(tracks, est.tree_xz, est.tree_cov, max_m=opts.merge_max_m,
                                        chi2=opts.merge_chi2, floor_m=opts.merge_floor_m)
     if merged:
         tracks = replace(tracks2, poses=np.where(np.isfinite(est.poses), est.poses, tracks.poses))
-        checked = with_width_check(pairs, tracks.tree_of, tracks.n_trees) if opts.width_check else pairs
-        problem, est = _solve(checked, tracks, odometry, opts)
-    pairs = checked
+        obs = checked(tracks)
+        problem, est = _solve(obs, tracks, odometry, opts)
     # the merge above compares nearby trees (a common scale error cancels, and so does a trunk's
     # own error for two copies of one tree); the map's σ carry both
     if opts.graph.shared_errors:
-        est = with_shared_errors(est, pairs, tracks.tree_of, scatter_gate=opts.scatter_gate)
+        est = with_shared_errors(est, obs, tracks.tree_of, scatter_gate=opts.scatter_gate)
     est = with_scale_uncertainty(est, problem.range_scale_sigma)
-    return _read_map(pairs, tracks, problem, est, opts, list(names))
+    return _read_map(obs, tracks, problem, est, opts, list(names))
 
 
 def _read_map(pairs, tracks, problem, est, opts: MapOptions, names) -> TreeMap:
