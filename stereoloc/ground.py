@@ -320,7 +320,19 @@ def ground_ray_check(rect, ground: GroundModel, uc_px, d_front_px, d_ground_px, 
         return pred
 
     need_min = max(1, min_trunks - 1)
-    _judge_measured(out, idx, X, r, s_p2, s_d, d_ground_px, predict, chi, max(need_min, 2, n // 2))
+    need = max(need_min, 2, n // 2)
+    preds = _leave_one_out_all(*shift, r, var, need, prior[:1])
+    if full is not None:
+        pf = _leave_one_out_all(*full, r, var, max(need, 4), prior)
+        # tilt and scale only where they explain the others better than a shift alone by more
+        # than they cost (as in predict)
+        both = pf[3] & preds[3]
+        drop = np.zeros(n)
+        if both.any():
+            drop[both] = _chi2_drop_all(X, r, var, pf[2][both])
+        use = pf[3] & (~preds[3] | (drop > _CHI2_DROP_MIN))
+        preds = tuple(np.where(use[:, None] if a.ndim == 2 else use, b, a) for a, b in zip(preds, pf))
+    _judge_measured(out, idx, r, s_p2, s_d, d_ground_px, preds, chi)
     # trunks without a measured disparity: the ground ray's alone, from all measured ones
     rest = [k for k, dg in enumerate(d_ground_px) if math.isfinite(dg) and k not in set(idx)]
     if rest:
@@ -332,17 +344,17 @@ def ground_ray_check(rect, ground: GroundModel, uc_px, d_front_px, d_ground_px, 
     return out
 
 
-def _judge_measured(out, idx, X, r, s_p2, s_d, d_ground_px, predict, chi, need) -> None:
+def _judge_measured(out, idx, r, s_p2, s_d, d_ground_px, preds, chi) -> None:
     """Step 2-3 of :func:`ground_ray_check` for the measured trunks ``idx``: each against the
-    shared error predicted from the others (``need``: the consensus it must have, half the
-    others); ``out[k]`` becomes (sigma, inflated, ground-ray disparity, its sigma)."""
+    shared error predicted from the others (``preds``: :func:`_leave_one_out_all`'s);
+    ``out[k]`` becomes (sigma, inflated, ground-ray disparity, its sigma)."""
+    p_y, p_var, _, p_ok = (a.tolist() for a in preds)
     for i, k in enumerate(idx):
-        pred = predict(i, X[i], need)
-        if pred is None:
+        if not p_ok[i]:
             continue
-        e, v_pred = r[i] - pred[0], pred[1]
+        e, v_pred = r[i] - p_y[i], p_var[i]
         s_p2k = s_p2[i] + v_pred
-        ray = (float(d_ground_px[k]) + pred[0], math.sqrt(s_p2k))
+        ray = (float(d_ground_px[k]) + p_y[i], math.sqrt(s_p2k))
         excess = e * e - s_p2k
         if e * e > chi ** 2 * (s_p2k + s_d[i] ** 2) and excess > s_d[i] ** 2:
             out[k] = (math.sqrt(excess), True) + ray
@@ -445,6 +457,69 @@ def _leave_one_out(X, inl, member, cost, y, var, i, need, prior, x):
         return None
     b, C = sol
     return float(x @ b), float(x @ C @ x), keep
+
+
+def _leave_one_out_all(X, inl, member, cost, y, var, need, prior):
+    """:func:`_leave_one_out` for every row i of X at once, each at its own design row:
+    ``(prediction (n,), its variance (n,), consensus rows (n, n) bool, defined (n,) bool)``.
+
+    The same choice (largest consensus without row i, then the smallest cost, the first such
+    hypothesis) and the same weighted least squares with the prior, as one batch: a pair's
+    check then costs a few array operations instead of a few per trunk."""
+    n, p = X.shape
+    nan = np.full(n, np.nan)
+    if not len(inl):
+        return nan, nan, np.zeros((n, n), bool), np.zeros(n, bool)
+    support = np.where(member, -1, inl.sum(axis=1)[:, None] - inl)      # (H, n): without row i
+    c = cost.sum(axis=1)[:, None] - cost
+    top = support.max(axis=0)
+    best = np.argmin(np.where(support == top[None, :], c, np.inf), axis=0)
+    ok = top >= need
+    keep = inl[best]
+    keep[np.arange(n), np.arange(n)] = False
+    w = np.where(keep, 1.0 / var[None, :], 0.0)                           # (n, n rows)
+    N = np.einsum("ir,rp,rq->ipq", w, X, X) + np.diag(prior)[None]
+    rhs = np.einsum("ir,rp->ip", w * y[None, :], X)
+    if p == 1:
+        good = N[:, 0, 0] > 0.0
+        C = 1.0 / np.where(good, N[:, 0, 0], 1.0)
+        b = C * rhs[:, 0]
+        pred, pvar = X[:, 0] * b, X[:, 0] * C * X[:, 0]
+    else:
+        try:
+            Ci = np.linalg.inv(N)
+            good = np.ones(n, bool)
+        except np.linalg.LinAlgError:                                    # one singular: each alone
+            Ci = np.zeros_like(N)
+            good = np.zeros(n, bool)
+            for i in range(n):
+                try:
+                    Ci[i] = np.linalg.inv(N[i])
+                    good[i] = True
+                except np.linalg.LinAlgError:
+                    pass
+        b = np.einsum("ipq,iq->ip", Ci, rhs)
+        pred = np.einsum("ip,ip->i", X, b)
+        pvar = np.einsum("ip,ipq,iq->i", X, Ci, X)
+    ok &= good
+    return np.where(ok, pred, np.nan), np.where(ok, pvar, np.nan), keep, ok
+
+
+def _chi2_drop_all(X, y, var, keeps) -> np.ndarray:
+    """:func:`_chi2_drop` for each row of ``keeps`` (n_sets, n) bool, as one batch (a set
+    whose full design is singular is done alone, as :func:`_wchi2` does it)."""
+    w = np.where(keeps, 1.0 / var[None, :], 0.0)
+    x0 = X[:, 0]
+    b1 = (w @ (x0 * y)) / (w @ (x0 * x0))
+    chi_shift = np.einsum("ir,ir->i", w, (y[None, :] - b1[:, None] * x0[None, :]) ** 2)
+    N = np.einsum("ir,rp,rq->ipq", w, X, X)
+    rhs = np.einsum("ir,rp->ip", w * y[None, :], X)
+    try:
+        b = np.einsum("ipq,iq->ip", np.linalg.inv(N), rhs)
+    except np.linalg.LinAlgError:
+        return np.array([_chi2_drop(X, y, var, k) for k in keeps])
+    chi_full = np.einsum("ir,ir->i", w, (y[None, :] - b @ X.T) ** 2)
+    return chi_shift - chi_full
 
 
 _CHI2_DROP_MIN = 4.0

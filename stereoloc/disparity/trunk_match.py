@@ -273,16 +273,33 @@ def _median(a) -> float:
 class _Strip:
     """Right-image strip samples (h, m) float64 and their central x-difference (h, m - 2)
     (column j of ``dx`` is the derivative at strip column j + 1), computed once per match with
-    the forward differences of both (each interpolation reads a window of them)."""
+    the forward differences of both (each interpolation reads a window of them).
 
-    __slots__ = ("s", "dx", "m", "ds", "ddx")
+    ``q`` (4, h, m - 3) holds the four of them aligned by interpolation window: column k - 1
+    of ``q`` is (``s``, ``ds`` at column k; ``dx``, ``ddx`` at column k - 1), so the window of
+    the shift with integer part k is ``q[:, :, k - 1:k - 1 + n]`` (:meth:`window`)."""
+
+    __slots__ = ("s", "dx", "m", "ds", "ddx", "q")
 
     def __init__(self, s: np.ndarray):
         self.s = s
         self.dx = 0.5 * (s[:, 2:] - s[:, :-2])
-        self.m = s.shape[1]
+        self.m = m = s.shape[1]
         self.ds = s[:, 1:] - s[:, :-1]
         self.ddx = self.dx[:, 1:] - self.dx[:, :-1]
+        q = np.empty((4, s.shape[0], max(m - 3, 0)))
+        q[0] = s[:, 1:m - 2]
+        q[1] = self.ds[:, 1:m - 2]
+        q[2] = self.dx[:, :m - 3]
+        q[3] = self.ddx
+        self.q = q
+
+    def window(self, k: int, n: int, mask) -> np.ndarray:
+        """(4, N): the samples, their forward differences, the derivatives and their forward
+        differences of window k (integer part of the shift) at the template pixels ``mask``
+        (all when None), flattened row-major."""
+        w = self.q[:, :, k - 1:k - 1 + n]
+        return w.reshape(4, -1) if mask is None else w[:, mask]
 
 
 def _interp(S64: _Strip, d, d_hi, n):
@@ -354,32 +371,40 @@ def _gn_align(T64, S64, d, d_hi, n, mask, iters: int = 6, tol_px: float = 2e-3):
     ``mask`` is None, against strip S.
 
     Returns ``(d, ok, var_px2, (gain, offset, e))``: the shift, whether it converged to a
-    positive gain inside the strip, its statistical variance and the last linear solution."""
+    positive gain inside the strip, its statistical variance and the last linear solution.
+
+    Within one interpolation window (integer part k of the shift) the samples and derivatives
+    are linear in the fraction f (``S0 = A + f B``, ``Sx = C + f D``), so every sum of the
+    normal equations is a polynomial in f of the window's moments (the Gram matrix of A, B, C,
+    D, their products with T, their sums): those are computed once per window, and the
+    iterations, which mostly stay in one window, are scalar arithmetic."""
     Tf = T64.ravel() if mask is None else T64[mask]
     N = Tf.size
     sT = float(_SUM(Tf))
     sol = AtA = None
     g = 1.0
-    s, ds, dx, ddx, m = S64.s, S64.ds, S64.dx, S64.ddx, S64.m
+    m = S64.m
+    k_win = None
+    f = 0.0
     for _ in range(iters):
-        # _interp written out: this loop is the matcher's innermost
         jf = d_hi - d
         k = int(math.floor(jf))
         f = jf - k
         if k < 1 or k + n + 2 > m:
             return d, False, _NAN, sol
-        S0 = s[:, k:k + n] + f * ds[:, k:k + n]
-        Sx = dx[:, k - 1:k - 1 + n] + f * ddx[:, k - 1:k - 1 + n]
-        if mask is None:
-            S0, Sx = S0.ravel(), Sx.ravel()
-        else:
-            S0, Sx = S0[mask], Sx[mask]
+        if k != k_win:
+            M = S64.window(k, n, mask)                              # (4, N): A, B, C, D
+            (gaa, gab, gac, gad), (_, gbb, gbc, gbd), (_, _, gcc, gcd), (_, _, _, gdd) = (M @ M.T).tolist()
+            ta, tb, tc, td = (M @ Tf).tolist()
+            sa, sb, sc, sd = _SUM(M, axis=1).tolist()
+            k_win = k
         # normal equations of T ~ g S0 + o + e Sx, written out (3x3)
-        s0, sx = float(_SUM(S0)), float(_SUM(Sx))
-        s00, s0x, sxx = float(S0.dot(S0)), float(S0.dot(Sx)), float(Sx.dot(Sx))
+        s0, sx = sa + f * sb, sc + f * sd
+        s00 = gaa + f * (2.0 * gab + f * gbb)
+        s0x = gac + f * (gad + gbc + f * gbd)
+        sxx = gcc + f * (2.0 * gcd + f * gdd)
         AtA = ((s00, s0, s0x), (s0, N, sx), (s0x, sx, sxx))
-        b0, b1, b2 = float(S0.dot(Tf)), sT, float(Sx.dot(Tf))
-        sol = _solve3(AtA, (b0, b1, b2))
+        sol = _solve3(AtA, (ta + f * tb, sT, tc + f * td))
         if sol is None:
             return d, False, _NAN, sol
         g, o, e = sol
@@ -390,10 +415,11 @@ def _gn_align(T64, S64, d, d_hi, n, mask, iters: int = 6, tol_px: float = 2e-3):
         d += delta
         if abs(delta) < tol_px:
             break
-    r = Tf - (g * S0 + o + e * Sx)
+    # the residual of the last linear solution, at the window and fraction it was solved at
+    r = Tf - (g * (M[0] + f * M[1]) + o + e * (M[2] + f * M[3]))
     s2 = float(r.dot(r)) / max(1, N - 3)
-    (a, b_, c), (_, e_, f), (_, _, i) = AtA
-    det = a * (e_ * i - f * f) - b_ * (b_ * i - f * c) + c * (b_ * f - e_ * c)
+    (a, b_, c), (_, e_, f_), (_, _, i) = AtA
+    det = a * (e_ * i - f_ * f_) - b_ * (b_ * i - f_ * c) + c * (b_ * f_ - e_ * c)
     var = s2 * (a * e_ - b_ * b_) / det / (g * g) if det != 0 else 1.0   # (AtA^-1)[2, 2]
     return d, True, var, sol
 
