@@ -308,39 +308,32 @@ def ground_ray_check(rect, ground: GroundModel, uc_px, d_front_px, d_ground_px, 
     shift = _consensus(X[:, :1], r, tol, n_min=1)
     full = _consensus(X, r, tol, n_min=3) if n >= model_min else None
 
-    def predict(i, x, need):
-        """The shared error at design row x from the others (all measured rows but i)."""
-        pred = _leave_one_out(*shift, r, var, i, need, prior[:1], x[:1])
-        if full is not None:
-            pf = _leave_one_out(*full, r, var, i, max(need, 4), prior, x)
-            # tilt and scale only where they explain the others better than a shift alone by
-            # more than they cost (Akaike: a chi-square drop of 2 per parameter)
-            if pf is not None and (pred is None or _chi2_drop(X, r, var, pf[2]) > _CHI2_DROP_MIN):
-                pred = pf
-        return pred
-
-    need_min = max(1, min_trunks - 1)
-    need = max(need_min, 2, n // 2)
-    preds = _leave_one_out_all(*shift, r, var, need, prior[:1])
-    if full is not None:
-        pf = _leave_one_out_all(*full, r, var, max(need, 4), prior)
+    def predict(Xq, leave_out, need):
+        """The shared error at the design rows ``Xq`` (q, 3), each from the measured rows but
+        those ``leave_out`` (q, n) marks: :func:`_leave_one_out_all`'s arrays."""
+        preds = _leave_one_out_all(*shift, r, var, need, prior[:1], Xq[:, :1], leave_out)
+        if full is None:
+            return preds
+        pf = _leave_one_out_all(*full, r, var, max(need, 4), prior, Xq, leave_out)
         # tilt and scale only where they explain the others better than a shift alone by more
-        # than they cost (as in predict)
+        # than they cost (Akaike: a chi-square drop of 2 per parameter)
         both = pf[3] & preds[3]
-        drop = np.zeros(n)
+        drop = np.zeros(len(Xq))
         if both.any():
             drop[both] = _chi2_drop_all(X, r, var, pf[2][both])
         use = pf[3] & (~preds[3] | (drop > _CHI2_DROP_MIN))
-        preds = tuple(np.where(use[:, None] if a.ndim == 2 else use, b, a) for a, b in zip(preds, pf))
-    _judge_measured(out, idx, r, s_p2, s_d, d_ground_px, preds, chi)
+        return tuple(np.where(use[:, None] if a.ndim == 2 else use, b, a) for a, b in zip(preds, pf))
+
+    need_min = max(1, min_trunks - 1)
+    _judge_measured(out, idx, r, s_p2, s_d, d_ground_px, predict(X, np.eye(n, dtype=bool), max(need_min, 2, n // 2)), chi)
     # trunks without a measured disparity: the ground ray's alone, from all measured ones
     rest = [k for k, dg in enumerate(d_ground_px) if math.isfinite(dg) and k not in set(idx)]
     if rest:
         Xr, s_pr = design(rest)
+        p_y, p_var, _, p_ok = predict(Xr, np.zeros((len(rest), n), bool), max(need_min, 2, (n + 1) // 2))
         for j, k in enumerate(rest):
-            pred = predict(None, Xr[j], max(need_min, 2, (n + 1) // 2))
-            if pred is not None:
-                out[k] = out[k][:2] + (float(d_ground_px[k]) + pred[0], math.sqrt(s_pr[j] + pred[1]))
+            if p_ok[j]:
+                out[k] = out[k][:2] + (float(d_ground_px[k]) + float(p_y[j]), math.sqrt(s_pr[j] + float(p_var[j])))
     return out
 
 
@@ -432,77 +425,53 @@ def _chi2_drop(X, y, var, keep) -> float:
     return _wchi2(X[:, :1], y, var, keep) - _wchi2(X, y, var, keep)
 
 
-def _leave_one_out(X, inl, member, cost, y, var, i, need, prior, x):
-    """Prediction ``(y, its variance, consensus rows)`` at design row ``x`` (that of row i, or
-    of a trunk outside X when i is None) from the best hypothesis built without row i: the
-    largest consensus among the other rows, then the smallest cost over them (MSAC), refitted by
-    weighted least squares on that consensus with the prior precision ``prior`` (p,) of the
-    parameters (zero mean). None when the consensus holds fewer than ``need`` rows."""
+def _leave_one_out_all(X, inl, member, cost, y, var, need, prior, Xq, leave_out):
+    """The shared error at each design row of ``Xq`` (q, p), from the best hypothesis built
+    without the rows ``leave_out`` (q, n) bool marks for it (a trunk's own row, or none): the
+    largest consensus among the other rows, then the smallest cost over them (MSAC; the first
+    such hypothesis), refitted by weighted least squares on that consensus with the prior
+    precision ``prior`` (p,) of the parameters (zero mean). All queries as one batch.
+
+    Returns ``(prediction (q,), its variance (q,), consensus rows (q, n) bool, defined (q,)
+    bool)``; a query is undefined when its consensus holds fewer than ``need`` rows."""
+    q, p = Xq.shape
+    n = X.shape[0]
     if not len(inl):
-        return None
-    support = inl.sum(axis=1)
-    c = cost.sum(axis=1)
-    if i is not None:
-        support = np.where(member[:, i], -1, support - inl[:, i])
-        c = c - cost[:, i]
-    top = np.flatnonzero(support == support.max())
-    if support[top[0]] < need:
-        return None
-    best = int(top[np.argmin(c[top])])
-    keep = inl[best].copy()
-    if i is not None:
-        keep[i] = False
-    sol = _wls(X[keep], 1.0 / var[keep], y[keep], prior)
-    if sol is None:
-        return None
-    b, C = sol
-    return float(x @ b), float(x @ C @ x), keep
-
-
-def _leave_one_out_all(X, inl, member, cost, y, var, need, prior):
-    """:func:`_leave_one_out` for every row i of X at once, each at its own design row:
-    ``(prediction (n,), its variance (n,), consensus rows (n, n) bool, defined (n,) bool)``.
-
-    The same choice (largest consensus without row i, then the smallest cost, the first such
-    hypothesis) and the same weighted least squares with the prior, as one batch: a pair's
-    check then costs a few array operations instead of a few per trunk."""
-    n, p = X.shape
-    nan = np.full(n, np.nan)
-    if not len(inl):
-        return nan, nan, np.zeros((n, n), bool), np.zeros(n, bool)
-    support = np.where(member, -1, inl.sum(axis=1)[:, None] - inl)      # (H, n): without row i
-    c = cost.sum(axis=1)[:, None] - cost
+        return np.full(q, np.nan), np.full(q, np.nan), np.zeros((q, n), bool), np.zeros(q, bool)
+    lo = leave_out.T.astype(float)                                       # (n, q)
+    support = np.where(member.astype(float) @ lo > 0, -1, inl.sum(axis=1)[:, None] - inl.astype(float) @ lo)
+    c = cost.sum(axis=1)[:, None] - cost @ lo                            # (H, q)
     top = support.max(axis=0)
     best = np.argmin(np.where(support == top[None, :], c, np.inf), axis=0)
     ok = top >= need
-    keep = inl[best]
-    keep[np.arange(n), np.arange(n)] = False
-    w = np.where(keep, 1.0 / var[None, :], 0.0)                           # (n, n rows)
+    keep = inl[best] & ~leave_out
+    w = np.where(keep, 1.0 / var[None, :], 0.0)                           # (q, n)
     N = np.einsum("ir,rp,rq->ipq", w, X, X) + np.diag(prior)[None]
     rhs = np.einsum("ir,rp->ip", w * y[None, :], X)
     if p == 1:
         good = N[:, 0, 0] > 0.0
         C = 1.0 / np.where(good, N[:, 0, 0], 1.0)
-        b = C * rhs[:, 0]
-        pred, pvar = X[:, 0] * b, X[:, 0] * C * X[:, 0]
+        pred, pvar = Xq[:, 0] * C * rhs[:, 0], Xq[:, 0] * C * Xq[:, 0]
     else:
-        try:
-            Ci = np.linalg.inv(N)
-            good = np.ones(n, bool)
-        except np.linalg.LinAlgError:                                    # one singular: each alone
-            Ci = np.zeros_like(N)
-            good = np.zeros(n, bool)
-            for i in range(n):
-                try:
-                    Ci[i] = np.linalg.inv(N[i])
-                    good[i] = True
-                except np.linalg.LinAlgError:
-                    pass
-        b = np.einsum("ipq,iq->ip", Ci, rhs)
-        pred = np.einsum("ip,ip->i", X, b)
-        pvar = np.einsum("ip,ipq,iq->i", X, Ci, X)
+        Ci, good = _inv_each(N)
+        pred = np.einsum("ip,ip->i", Xq, np.einsum("ipq,iq->ip", Ci, rhs))
+        pvar = np.einsum("ip,ipq,iq->i", Xq, Ci, Xq)
     ok &= good
     return np.where(ok, pred, np.nan), np.where(ok, pvar, np.nan), keep, ok
+
+
+def _inv_each(N):
+    """Inverses of a stack of matrices (k, p, p) and which exist (a singular one is zeros)."""
+    try:
+        return np.linalg.inv(N), np.ones(len(N), bool)
+    except np.linalg.LinAlgError:
+        Ci, good = np.zeros_like(N), np.zeros(len(N), bool)
+        for i in range(len(N)):
+            try:
+                Ci[i], good[i] = np.linalg.inv(N[i]), True
+            except np.linalg.LinAlgError:
+                pass
+        return Ci, good
 
 
 def _chi2_drop_all(X, y, var, keeps) -> np.ndarray:
