@@ -308,33 +308,37 @@ def ground_ray_check(rect, ground: GroundModel, uc_px, d_front_px, d_ground_px, 
     shift = _consensus(X[:, :1], r, tol, n_min=1)
     full = _consensus(X, r, tol, n_min=3) if n >= model_min else None
 
-    def predict(Xq, leave_out, need):
-        """The shared error at the design rows ``Xq`` (q, 3), each from the measured rows but
-        those ``leave_out`` (q, n) marks: :func:`_leave_one_out_all`'s arrays."""
-        preds = _leave_one_out_all(*shift, r, var, need, prior[:1], Xq[:, :1], leave_out)
-        if full is None:
-            return preds
-        pf = _leave_one_out_all(*full, r, var, max(need, 4), prior, Xq, leave_out)
-        # tilt and scale only where they explain the others better than a shift alone by more
-        # than they cost (Akaike: a chi-square drop of 2 per parameter)
-        both = pf[3] & preds[3]
-        drop = np.zeros(len(Xq))
-        if both.any():
-            drop[both] = _chi2_drop_all(X, r, var, pf[2][both])
-        use = pf[3] & (~preds[3] | (drop > _CHI2_DROP_MIN))
-        return tuple(np.where(use[:, None] if a.ndim == 2 else use, b, a) for a, b in zip(preds, pf))
-
     need_min = max(1, min_trunks - 1)
-    _judge_measured(out, idx, r, s_p2, s_d, d_ground_px, predict(X, np.eye(n, dtype=bool), max(need_min, 2, n // 2)), chi)
+    preds = _shared_error(shift, full, X, r, var, prior, X, np.eye(n, dtype=bool), max(need_min, 2, n // 2))
+    _judge_measured(out, idx, r, s_p2, s_d, d_ground_px, preds, chi)
     # trunks without a measured disparity: the ground ray's alone, from all measured ones
     rest = [k for k, dg in enumerate(d_ground_px) if math.isfinite(dg) and k not in set(idx)]
     if rest:
         Xr, s_pr = design(rest)
-        p_y, p_var, _, p_ok = predict(Xr, np.zeros((len(rest), n), bool), max(need_min, 2, (n + 1) // 2))
+        p_y, p_var, _, p_ok = _shared_error(shift, full, X, r, var, prior, Xr, np.zeros((len(rest), n), bool),
+                                            max(need_min, 2, (n + 1) // 2))
         for j, k in enumerate(rest):
             if p_ok[j]:
                 out[k] = out[k][:2] + (float(d_ground_px[k]) + float(p_y[j]), math.sqrt(s_pr[j] + float(p_var[j])))
     return out
+
+
+def _shared_error(shift, full, X, r, var, prior, Xq, leave_out, need):
+    """The pair's shared error at the design rows ``Xq`` (q, 3), each predicted from the
+    measured rows of X but those ``leave_out`` (q, n) marks (:func:`_leave_one_out_all`'s
+    arrays): the shift alone (``shift``: its consensus), or with tilt and scale (``full``;
+    None: fewer trunks than the model needs) where they explain the others better than the
+    shift alone by more than they cost (Akaike: a chi-square drop of 2 per parameter)."""
+    preds = _leave_one_out_all(*shift, r, var, need, prior[:1], Xq[:, :1], leave_out)
+    if full is None:
+        return preds
+    pf = _leave_one_out_all(*full, r, var, max(need, 4), prior, Xq, leave_out)
+    both = pf[3] & preds[3]
+    drop = np.zeros(len(Xq))
+    if both.any():
+        drop[both] = _chi2_drop_all(X, r, var, pf[2][both])
+    use = pf[3] & (~preds[3] | (drop > _CHI2_DROP_MIN))
+    return tuple(np.where(use[:, None] if a.ndim == 2 else use, b, a) for a, b in zip(preds, pf))
 
 
 def _judge_measured(out, idx, r, s_p2, s_d, d_ground_px, preds, chi) -> None:
