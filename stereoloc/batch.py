@@ -31,7 +31,7 @@ import os
 from dataclasses import dataclass
 from typing import Callable, Iterator, Sequence
 
-from .errors import ValidationError, WorkerError
+from .errors import ValidationError, WorkerError, os_error_text
 
 __all__ = ["Chunk", "make_chunks", "default_workers", "compute_threads", "set_compute_threads",
            "keep_freed_memory", "prepare_process", "run_chunks", "DEFAULT_CHUNK_SIZE"]
@@ -151,6 +151,14 @@ def _check(workers, scheduler):
         raise ValidationError(f"must be an integer >= 1, got {workers!r}", field="workers")
     if scheduler is not None and not str(scheduler).strip():
         raise ValidationError("empty scheduler address", field="scheduler")
+    if scheduler is not None:
+        from distributed.comm.addressing import parse_address
+        from distributed.comm.registry import backends
+
+        scheme = parse_address(str(scheduler))[0]
+        if scheme not in backends:
+            raise ValidationError(f"unknown address scheme {scheme!r} in {str(scheduler)!r} (known: "
+                                  f"{', '.join(sorted(backends))}; e.g. tcp://10.0.0.5:8786)", field="scheduler")
 
 
 def run_chunks(job: Callable, chunks: Sequence[Chunk], *, workers: int | None = None,
@@ -246,7 +254,13 @@ def _run_dask(job, chunks, address, retries, on_done):
     import uuid
 
     run_id = uuid.uuid4().hex[:12]       # two runs (other options, same pairs) never share a key
-    with Client(address, set_as_default=False) as client:
+    try:
+        client = Client(address, set_as_default=False)
+    except OSError as e:                     # refused, timed out (TimeoutError), unknown host
+        why = os_error_text(e) if e.strerror else " ".join(str(e).split()) or type(e).__name__
+        raise WorkerError(f"cannot reach a Dask scheduler there ({why}); start one with 'dask scheduler' "
+                          f"and its workers with 'dask worker {address}'", source=address, field="scheduler") from None
+    with client:
         futures = client.map(job, chunks, key=[f"stereoloc-{run_id}-{c.index}-{c.key}" for c in chunks],
                              retries=retries, pure=False)
         by_key = {f.key: c for f, c in zip(futures, chunks)}

@@ -217,6 +217,24 @@ def test_run_chunks_rejects_bad_workers():
         list(run_chunks(len, make_chunks([1], ["a"], 1), workers=0))
     with pytest.raises(ValidationError):
         list(run_chunks(len, make_chunks([1], ["a"], 1), scheduler=" "))
+    with pytest.raises(ValidationError, match="unknown address scheme 'bogus'"):
+        list(run_chunks(len, make_chunks([1], ["a"], 1), scheduler="bogus://host:8786"))
+
+
+def test_unreachable_scheduler_is_one_line(cli, pairs, tmp_path):
+    """Nothing listens on the port: one line naming the address and what to start, exit 2."""
+    import socket
+
+    import dask
+
+    with socket.socket() as s:                     # a free loopback port, closed again
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    d, _ = pairs
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        code, out, err = cli(*_base(d, "--scheduler", f"tcp://127.0.0.1:{port}", "-o", tmp_path / "t.csv"))
+    assert code == 2 and f"tcp://127.0.0.1:{port}" in err and "dask scheduler" in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
 
 
 # -- local workers ---------------------------------------------------------------------------------

@@ -71,6 +71,7 @@ def test_map_cli_odometry_and_origin(drive, tmp_path, cli):
     traj = mf.read_trajectory(tmp_path / "m" / "trajectory.csv")
     end_true = truth[-1][1]
     # exact odometry with a tight σ holds the trajectory to it
+    assert f"odometry for {len(truth)} of {len(truth)} pairs" in out
     assert math.hypot(traj[-1].x_m - end_true.x_m, traj[-1].z_m - end_true.z_m) < 0.002
     assert abs(traj[-1].heading_deg - end_true.heading_deg) < 0.02
     gj = mf.read_trees_geojson(tmp_path / "m" / "trees.geojson")
@@ -85,6 +86,11 @@ def test_map_cli_bad_inputs(drive, tmp_path, cli):
     assert code == 2 and "odo.csv" in err and "heading_deg" in err and "Traceback" not in err
     code, out, err = cli(*base, "--pairs", drive / "pairs", "--origin", "91,0,0")
     assert code == 2 and "--origin" in err
+    # an odometry file that names none of the drive's images is its fault, not a map without it
+    (tmp_path / "other.csv").write_text("image,x_m,z_m,heading_deg\nframe_a.png,0,0,0\nframe_b.png,0.3,0,0\n")
+    code, out, err = cli(*base, "--pairs", drive / "pairs", "--odometry", tmp_path / "other.csv")
+    assert code == 2 and "other.csv" in err and "frame_a.png" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
     code, out, err = cli(*base)
     assert code == 2 and "--pairs" in err
     code, out, err = cli(*base, "--bag", tmp_path / "x.bag")

@@ -87,14 +87,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def _odometry(path, names):
-    """Per pair the relative motion from the previous pair (None where unknown)."""
-    from ..io.mapfiles import read_odometry
+def _odometry(path, table, names):
+    """Per pair the relative motion from the previous pair (None where unknown) from the
+    odometry ``table`` read from ``path``, and how many of the pairs it has a pose for; a table
+    that names none of them is a fault of the file (exit 2), not a map without odometry."""
+    from ..errors import StereolocError
     from ..tracking.motion import relative
 
     import math
-
-    table = read_odometry(path)
 
     def look(name):
         stem = Path(name).stem
@@ -105,8 +105,15 @@ def _odometry(path, names):
         return None
 
     poses = [look(n) for n in names]
-    return [None if i == 0 or a is None or b is None else relative(a, b)
-            for i, (a, b) in enumerate(zip([None] + poses[:-1], poses))]
+    matched = sum(p is not None for p in poses)
+    if not matched:
+        first = next(iter(table), None)
+        raise StereolocError(f"none of the drive's {len(names)} images has a row (the image column names them, "
+                             f"e.g. {Path(names[0]).name!r}; the file's first is {first!r})", source=path,
+                             field="image")
+    steps = [None if i == 0 or a is None or b is None else relative(a, b)
+             for i, (a, b) in enumerate(zip([None] + poses[:-1], poses))]
+    return steps, matched
 
 
 def _rows_doc(tmap, names) -> dict:
@@ -269,6 +276,11 @@ def map_drive(args):
         origin = parse_origin(args.origin)
     rig = load_rig(args.rig)
     mount = _mount(args, rig)
+    odometry_table = None
+    if args.odometry:                          # a malformed file fails before any pair is located
+        from ..io.mapfiles import read_odometry
+
+        odometry_table = read_odometry(args.odometry)
     opts = LocateOptions(**({"box_sigma_px": args.box_sigma_px} if args.box_sigma_px is not None else {}))
     boxes_path = Path(args.boxes) if args.boxes else None
     names, fixes_per_pair, failed = _locate_drive(args, rig, mount, opts, boxes_path)
@@ -281,8 +293,10 @@ def map_drive(args):
                                                              box_sigma_px=opts.box_sigma_px)
              for i, (n, fx) in enumerate(zip(names, fixes_per_pair))]
     failures = [(n, failed[n]) for n in names if n in failed]
-    odometry = _odometry(args.odometry, names) if args.odometry else None
+    odometry, matched = (_odometry(args.odometry, odometry_table, names) if args.odometry else (None, 0))
     summary = _build_and_write(args, rig, names, fixes_per_pair, pairs, odometry, origin)
+    if args.odometry:
+        summary += f"; odometry for {matched} of {len(names)} pairs"
     if failures:
         summary += f"; {len(failures)} of {len(names)} pairs failed"
     return (1 if failures else 0), summary, failures
