@@ -91,6 +91,11 @@ def test_map_cli_bad_inputs(drive, tmp_path, cli):
     code, out, err = cli(*base, "--pairs", drive / "pairs", "--odometry", tmp_path / "other.csv")
     assert code == 2 and "other.csv" in err and "frame_a.png" in err and "Traceback" not in err
     assert len(err.strip().splitlines()) == 1
+    # option values are named by their flags
+    for bad, flag in ((["--box-sigma-px", "-1"], "--box-sigma-px"), (["--odometry-sigma-deg", "0"], "--odometry-sigma-deg"),
+                      (["--odometry-sigma-m", "0", "--odometry-sigma-rel", "0"], "--odometry-sigma-m")):
+        code, out, err = cli(*base, "--pairs", drive / "pairs", *bad)
+        assert code == 2 and flag in err and "Traceback" not in err, (bad, err)
     code, out, err = cli(*base)
     assert code == 2 and "--pairs" in err
     code, out, err = cli(*base, "--bag", tmp_path / "x.bag")

@@ -182,3 +182,21 @@ def test_opencv_image_list(shared_data, tmp_path):
     (tmp_path / "none.yml").write_text("foo: 1\n")
     with pytest.raises(FileFormatError, match="not an OpenCV image list"):
         find_pairs(tmp_path / "none.yml")
+
+
+def test_unreadable_video_is_one_line(tmp_path):
+    """FFmpeg's own complaint about a broken file is not printed beside ours (a fresh process:
+    FFmpeg reads its log level when the process's first capture opens)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    bad = tmp_path / "drive.mp4"
+    bad.write_bytes(b"not a video at all")
+    rig = Path(__file__).resolve().parents[1] / "calib" / "rigs" / "example_1280x720.yaml"
+    r = subprocess.run([sys.executable, "-m", "stereoloc", "locate", "--rig", str(rig), "--sbs", str(bad),
+                        "-o", str(tmp_path / "t.csv"), "--no-progress"], capture_output=True, text=True,
+                       timeout=120, env={k: v for k, v in os.environ.items() if k != "OPENCV_FFMPEG_LOGLEVEL"})
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [f"stereoloc: error: {bad}: not a readable video"]

@@ -127,6 +127,19 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
+def locate_options(**given):
+    """LocateOptions from command-line values; a bad one is named by its flag (``--box-sigma-px``,
+    not the option's field name)."""
+    from ..errors import ValidationError
+    from ..localisation import LocateOptions
+
+    try:
+        return LocateOptions(**given)
+    except ValidationError as e:
+        flag = "--" + e.field.replace("_", "-") if e.field in given else e.field
+        raise ValidationError(e.message, field=flag) from None
+
+
 def _mount(args, rig):
     from ..errors import ValidationError
     from ..rig import Mount
@@ -352,7 +365,7 @@ def run(args) -> int:
     from ..errors import StereolocError, ValidationError
     from ..io.rig import load_rig
     from ..io.trunks import write_trunks
-    from ..localisation import DEFAULT_METHOD, METHODS, LocateOptions
+    from ..localisation import DEFAULT_METHOD, METHODS
 
     if sum(bool(getattr(args, m)) for m in ("left", "pairs", "sbs")) != 1:
         raise ValidationError("give exactly one of --left/--right, --pairs or --sbs", field="--left")
@@ -372,7 +385,7 @@ def run(args) -> int:
     opt_kw = dict(min_distance_m=args.min_distance_m, max_distance_m=args.max_distance_m)
     if args.box_sigma_px is not None:
         opt_kw["box_sigma_px"] = args.box_sigma_px
-    opts = LocateOptions(**opt_kw)
+    opts = locate_options(**opt_kw)
     batch = bool(args.pairs or args.sbs)
     boxes_path = Path(args.boxes) if args.boxes else None
     if boxes_path is not None and not boxes_path.exists():

@@ -257,6 +257,16 @@ def _check_args(args):
                              field="--boxes")
     if args.odometry and not Path(args.odometry).is_file():
         raise StereolocError("no such file", source=args.odometry, field="--odometry")
+    import math
+
+    for flag, v, positive in (("--odometry-sigma-m", args.odometry_sigma_m, False),
+                              ("--odometry-sigma-rel", args.odometry_sigma_rel, False),
+                              ("--odometry-sigma-deg", args.odometry_sigma_deg, True)):
+        if not (math.isfinite(v) and (v > 0 if positive else v >= 0)):
+            raise ValidationError(f"must be {'> 0' if positive else '>= 0'}, got {v}", field=flag)
+    if not args.odometry_sigma_m + args.odometry_sigma_rel > 0:
+        raise ValidationError("--odometry-sigma-m and --odometry-sigma-rel cannot both be 0 (an exact "
+                              "odometry step has no σ to weight it by)", field="--odometry-sigma-m")
 
 
 def map_drive(args):
@@ -264,9 +274,8 @@ def map_drive(args):
     failed pairs are ``(name, message)`` in time order."""
     from ..errors import StereolocError
     from ..io.rigfiles import load_rig
-    from ..localisation import LocateOptions
     from ..tracking import observations_from_fixes
-    from .locate import _mount
+    from .locate import _mount, locate_options
 
     _check_args(args)
     origin = None
@@ -281,7 +290,7 @@ def map_drive(args):
         from ..io.mapfiles import read_odometry
 
         odometry_table = read_odometry(args.odometry)
-    opts = LocateOptions(**({"box_sigma_px": args.box_sigma_px} if args.box_sigma_px is not None else {}))
+    opts = locate_options(**({"box_sigma_px": args.box_sigma_px} if args.box_sigma_px is not None else {}))
     boxes_path = Path(args.boxes) if args.boxes else None
     names, fixes_per_pair, failed = _locate_drive(args, rig, mount, opts, boxes_path)
     if not names:

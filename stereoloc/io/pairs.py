@@ -221,6 +221,10 @@ def iter_sbs_video(path: str | os.PathLike, *, step: int = 1, max_frames: int | 
         raise FileFormatError("no such file", source=p)
     if step < 1:
         raise ValidationError(f"must be >= 1, got {step}", field="step")
+    # FFmpeg writes its own complaints about a broken file to stderr (read when the first capture
+    # of the process opens); the one-line error below says it, so it stays quiet unless the user
+    # asked for its log level
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
     cap = cv2.VideoCapture(str(p))
     if not cap.isOpened():
         raise FileFormatError("not a readable video", source=p)
