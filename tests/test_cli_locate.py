@@ -48,6 +48,18 @@ def test_single_pair_all_outputs(cli, pair_files, tmp_path):
     assert head.startswith(b"ply\nformat binary_little_endian 1.0")
 
 
+def test_exchanged_images_get_a_note(cli, pair_files, tmp_path):
+    """Left and right exchanged: every disparity is negative, nothing matches, and the summary
+    says what the likely cause is (the right pair in the right order gets no such note)."""
+    d, pr, boxes = pair_files
+    args = ["locate", "--rig", d / "rig.yaml", "--boxes", d / "boxes.xml", "--no-progress"]
+    code, so, se = cli(*args, "--left", d / "right01.png", "--right", d / "left01.png", "-o", tmp_path / "s.csv")
+    assert code == 0 and "note:" in se and "exchanged" in se, se
+    assert sum(x["status"] == "ok" for x in rows(tmp_path / "s.csv")) <= 0.1 * len(boxes)
+    code, so, se = cli(*args, "--left", d / "left01.png", "--right", d / "right01.png", "-o", tmp_path / "t.csv")
+    assert code == 0 and "note:" not in se
+
+
 def test_json_yolo_methods_mount_and_auto(cli, pair_files, tmp_path):
     d, pr, boxes = pair_files
     base = ["locate", "--rig", d / "rig.yaml", "--left", d / "left01.png", "--right", d / "right01.png",

@@ -127,6 +127,26 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
+#: stereo failures that exchanged images cause (the true disparity is negative)
+_MATCH_FAILURES = {"weak", "range", "ambiguous", "lr_mismatch", "inconsistent", "uncertain"}
+
+
+def swapped_hint(fixes) -> str:
+    """A note when hardly any trunk of a run got a depth (at most a tenth) and the matcher failed
+    on most of them: the commonest cause is left and right images exchanged (every disparity
+    then negative, outside the range searched). Empty otherwise."""
+    measured = [f for f in fixes if f.status != "bad_box"]
+    n_ok = sum(f.status == "ok" for f in measured)
+    if len(measured) < 3 or n_ok > 0.1 * len(measured):
+        return ""
+    failed = sum(bool(_MATCH_FAILURES & set(f.flags.split(";"))) for f in measured)
+    if failed < 0.8 * len(measured):
+        return ""
+    return (f"{'none' if not n_ok else f'only {n_ok}'} of the {len(measured)} trunks got a depth (the matcher "
+            f"failed on {failed}): if the left and right images are exchanged, swap them (near objects lie "
+            f"further right in the left camera's image)")
+
+
 def locate_options(**given):
     """LocateOptions from command-line values; a bad one is named by its flag (``--box-sigma-px``,
     not the option's field name)."""
@@ -429,6 +449,9 @@ def run(args) -> int:
     pairs_txt = f" from {n_pairs - len(failures)} of {n_pairs} pairs" if batch else ""
     kept_txt = f"; {kept} part files kept from before, not counted here" if kept else ""
     print(f"wrote {out} ({what}{pairs_txt}{kept_txt})")
+    hint = swapped_hint(fixes)
+    if hint:
+        print(f"stereoloc: note: {hint}", file=sys.stderr)
     if args.annotate:
         print(f"wrote {args.annotate}")
     if args.ply:

@@ -275,7 +275,7 @@ def map_drive(args):
     from ..errors import StereolocError
     from ..io.rigfiles import load_rig
     from ..tracking import observations_from_fixes
-    from .locate import _mount, locate_options
+    from .locate import _mount, locate_options, swapped_hint
 
     _check_args(args)
     origin = None
@@ -304,6 +304,9 @@ def map_drive(args):
     failures = [(n, failed[n]) for n in names if n in failed]
     odometry, matched = (_odometry(args.odometry, odometry_table, names) if args.odometry else (None, 0))
     summary = _build_and_write(args, rig, names, fixes_per_pair, pairs, odometry, origin)
+    hint = swapped_hint([f for fx in fixes_per_pair for f in fx])
+    if hint:
+        print(f"stereoloc: note: {hint}", file=sys.stderr)
     if args.odometry:
         summary += f"; odometry for {matched} of {len(names)} pairs"
     if failures:
