@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import lru_cache
 
 import numpy as np
 
@@ -55,6 +56,18 @@ def _proj(P, x, y, z):
             (P[1][0] * x + P[1][1] * y + P[1][2] * z + P[1][3]) / w)
 
 
+@lru_cache(maxsize=16)
+def _slope_constants(rect, ground):
+    """What :func:`trunk_slopes` needs of a pair's rectification and ground frame, as nested
+    lists (computed once per pair, not once per trunk): G's up axis in the rectified frame (the
+    rectified camera's without a ground frame) and the two projections. (Both values hash by
+    identity; the cache holds the last few pairs'.)"""
+    up = ground.up_cam.tolist() if ground is not None else [0.0, -1.0, 0.0]
+    R1 = rect.R1.tolist()
+    ur = [R1[i][0] * up[0] + R1[i][1] * up[1] + R1[i][2] * up[2] for i in range(3)]
+    return ur, rect.P1.tolist(), rect.P2.tolist()
+
+
 def trunk_slopes(rect, ground, uc_px: float, vc_px: float, d_px: float):
     """``(slope_u, slope_d)`` of the vertical trunk through the rectified contact at disparity
     ``d_px`` (G's up axis from ``ground``, or the rectified camera's without one); None when the
@@ -64,14 +77,11 @@ def trunk_slopes(rect, ground, uc_px: float, vc_px: float, d_px: float):
     """
     if not (math.isfinite(d_px) and d_px + rect.doffs_px > 0):
         return None
-    up = ground.up_cam.tolist() if ground is not None else [0.0, -1.0, 0.0]
-    R1 = rect.R1.tolist()
-    ur = [R1[i][0] * up[0] + R1[i][1] * up[1] + R1[i][2] * up[2] for i in range(3)]
+    ur, P1, P2 = _slope_constants(rect, ground)
     Z = rect.fB_px_m / (d_px + rect.doffs_px)
     X = (uc_px - rect.cx_px) * Z / rect.fx_px
     Y = (vc_px - rect.cy_px) * Z / rect.fy_px
     step = 0.05 * Z
-    P1, P2 = rect.P1.tolist(), rect.P2.tolist()
     ul0, vl0 = _proj(P1, X, Y, Z)
     ur0, _ = _proj(P2, X, Y, Z)
     X1, Y1, Z1 = X + step * ur[0], Y + step * ur[1], Z + step * ur[2]
@@ -128,14 +138,19 @@ def edge_base_px(cam, box, u_px: float, pitch_deg: float = 0.0) -> tuple[float, 
     return out[0], out[1]
 
 
+@lru_cache(maxsize=16)
+def _down_rect(rect, ground) -> list:
+    """G's down axis in the rectified frame (row 1 of R_G_cam @ R1^T), once per pair."""
+    return (ground.T_G_cam[1, :3] @ rect.R1.T).tolist()
+
+
 def _ground_disparity(rect, ground, uc_px, vc_px, min_distance_m, max_distance_m) -> float:
     """Disparity where the rectified pixel's ray meets the ground; NaN when it does not, or
     outside the working range."""
     if ground is None:
         return _NAN
     rx, ry = (uc_px - rect.cx_px) / rect.fx_px, (vc_px - rect.cy_px) / rect.fy_px
-    # G's down axis in the rectified frame: row 1 of R_G_cam @ R1^T
-    down = (ground.T_G_cam[1, :3] @ rect.R1.T).tolist()
+    down = _down_rect(rect, ground)
     ray_down = down[0] * rx + down[1] * ry + down[2]
     if ray_down <= 1e-6:
         return _NAN
@@ -167,16 +182,20 @@ def trunk_geometry(rect, ground, outline_rect_px: np.ndarray, *, min_distance_m:
     -------
     TrunkGeometry, or None when the mapped box is degenerate (no height, or edges crossed).
     """
-    r = outline_rect_px
+    r = outline_rect_px.tolist()        # 2 + 2 N_EDGE points: Python floats beat NumPy's calls
     uc, vc = r[0]
-    vtop = r[1, 1]
+    vtop = r[1][1]
     if not vc > vtop:
         return None
     d_ground = _ground_disparity(rect, ground, uc, vc, min_distance_m, max_distance_m)
     slope_u, slope_d = trunk_slopes(rect, ground, uc, vc, d_ground) or (0.0, 0.0)
     L, R = r[2:2 + N_EDGE], r[2 + N_EDGE:]
-    el = float(np.max(L[:, 0] - slope_u * (L[:, 1] - vc)))
-    er = float(np.min(R[:, 0] - slope_u * (R[:, 1] - vc)))
+
+    def edges(sl, sr):
+        """The left side's extreme and the right side's, across the trunk's image direction."""
+        return max(x - sl * (y - vc) for x, y in L), min(x - sr * (y - vc) for x, y in R)
+
+    el, er = edges(slope_u, slope_u)
     if not er > el:
         return None
     # each edge with its own image slope: vertical lines converge towards their vanishing point
@@ -185,8 +204,7 @@ def trunk_geometry(rect, ground, outline_rect_px: np.ndarray, *, min_distance_m:
     sl = trunk_slopes(rect, ground, el, vc, d_ground)
     sr = trunk_slopes(rect, ground, er, vc, d_ground)
     if sl is not None and sr is not None:
-        el = float(np.max(L[:, 0] - sl[0] * (L[:, 1] - vc)))
-        er = float(np.min(R[:, 0] - sr[0] * (R[:, 1] - vc)))
+        el, er = edges(sl[0], sr[0])
         if not er > el:
             return None
     a = 0.5 * (math.atan((el - rect.cx_px) / rect.fx_px) + math.atan((er - rect.cx_px) / rect.fx_px))
