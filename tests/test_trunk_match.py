@@ -247,6 +247,31 @@ def test_partly_occluded_band_still_matches(rect):
     assert abs(m.disparity_px - d_true) < 2 * SHIFT_ERR_PX, m
 
 
+def _with_stake(left, right, d_stake, seed, cols=(132, 137)):
+    """A bright textured bar over every row of ``cols`` (inside the band's right third), at the
+    disparity ``d_stake``: a stake standing in front of part of the trunk."""
+    bar_l, bar_r = (np.clip(0.5 * b.astype(float) + 140, 0, 255) for b in textured_pair(d_stake, seed=seed))
+    xs = np.arange(left.shape[1], dtype=float)
+    prof = ((xs >= cols[0]) & (xs < cols[1])).astype(float)
+    m_l, m_r = prof, np.interp(xs + d_stake, xs, prof)
+    return ((left * (1 - m_l) + bar_l * m_l).astype(np.uint8), (right * (1 - m_r) + bar_r * m_r).astype(np.uint8))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_column_offset_sees_the_trunk_behind_a_stake(rect, seed):
+    """The band's fit weights pixels by their gradient energy, so a high-contrast stake in front
+    of a fifth of the band pulls it to the stake's disparity (measured +0.55 to +0.60 px here); the
+    median column still sees the trunk: ``column_offset_px`` is that difference, and about 0 on
+    the bare trunk (measured within 0.01 px)."""
+    d_true = 11.4
+    left, right = textured_pair(d_true, seed=seed)
+    clean = match_trunk(rect, left, right, GEOM, LocateOptions(), D_LO, D_HI)
+    assert clean.ok and abs(clean.column_offset_px) < 0.03, clean
+    m = match_trunk(rect, *_with_stake(left, right, d_true + 0.6, 100 + seed), GEOM, LocateOptions(), D_LO, D_HI)
+    assert m.ok and m.disparity_px - d_true > 0.3, m
+    assert abs(m.disparity_px + m.column_offset_px - d_true) < 0.1, m
+
+
 def test_failures_are_reasons(rect):
     left, right = textured_pair(10.0, seed=1)
     flat = np.full_like(left, 128)
@@ -272,3 +297,4 @@ def test_match_is_a_frozen_value():
     with pytest.raises(dataclasses.FrozenInstanceError):
         m.reason = ""
     assert not m.ok and TrunkMatch(3.0, 0.1).ok
+    assert math.isnan(m.column_offset_px) and math.isnan(TrunkMatch(3.0, 0.1).column_offset_px)

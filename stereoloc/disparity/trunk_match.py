@@ -42,13 +42,20 @@ class TrunkMatch:
     ``disparity_px``: of the band (the trunk's centre band, not yet its front surface), NaN on
     failure; ``sigma_px``: its standard deviation (the precision model of
     :class:`~stereoloc.localisation.LocateOptions`); ``reason``: one of :data:`REASONS`, ``""``
-    when the match succeeded; ``partly_occluded``: blocks of the band were dropped.
+    when the match succeeded; ``partly_occluded``: blocks of the band were dropped;
+    ``column_offset_px``: the median of the band's per-column shifts (each column over the whole
+    band height, one Gauss-Newton step from ``disparity_px``) minus ``disparity_px``, NaN when
+    fewer than 3 columns have one. The alignment weights pixels by their gradient energy, so a
+    few strong edges (an occluder's silhouette in front of part of the band) can pull it away
+    from what most columns see; the median column does not follow them
+    (:func:`stereoloc.mapping.shared.band_offset_bias` reads it per tree).
     """
 
     disparity_px: float
     sigma_px: float
     reason: str = ""
     partly_occluded: bool = False
+    column_offset_px: float = _NAN
 
     @property
     def ok(self) -> bool:
@@ -178,8 +185,11 @@ def _refine(T, S, d, d_lo, d_hi, doffs_px, opts) -> TrunkMatch:
     # not (neighbouring pixels are correlated); it is the calibrated one (docs/locating.md).
     # With fewer than 3 blocks the statistical variance, inflated, stands in.
     v = var_emp if kept.size >= 3 else (opts.sigma_stat_scale ** 2) * var_stat
+    cols = _block_shifts(T64, S64, d, d_hi, n, np.array([0, h]), np.arange(n + 1))
+    cols = cols[np.isfinite(cols)]
+    offset = _median(cols) - d if cols.size >= 3 else _NAN
     return TrunkMatch(d, math.sqrt(opts.sigma_d_scale ** 2 * v + opts.sigma_d_floor_px ** 2),
-                      partly_occluded=occluded)
+                      partly_occluded=occluded, column_offset_px=offset)
 
 
 def _drop_blocks(T64, S64, d, d_hi, var_stat, sol, c_edges, opts):
