@@ -5,7 +5,8 @@ stages depend on this module only, not on the localisation stage that fills it.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+import math
+from dataclasses import dataclass, field, fields
 
 __all__ = ["TrunkFix", "FIELDS", "STATUSES"]
 
@@ -24,6 +25,12 @@ class TrunkFix:
     the box width; ``axis_x_m, axis_z_m``: the trunk's axis in G. ``status`` is one of
     :data:`STATUSES`; ``flags`` holds warnings separated by ``;`` (``truncated``, ...).
     NaN where unknown.
+
+    ``band_offset_m`` is not a column of the output (not in :data:`FIELDS`): it travels with the
+    value in the process (``stereoloc map``), for the map's σ. It is how much farther (m) the
+    contact would be at the disparity most of the band's columns see
+    (:attr:`stereoloc.disparity.TrunkMatch.column_offset_px`) than at the band's fit; NaN when
+    the disparity is not the trunk-patch matcher's (SGBM methods, ``ground_ray`` fixes).
     """
 
     image: str
@@ -46,6 +53,7 @@ class TrunkFix:
     axis_z_m: float
     status: str
     flags: str = ""
+    band_offset_m: float = field(default=math.nan, metadata={"column": False})
 
     @property
     def ok(self) -> bool:
@@ -57,4 +65,4 @@ class TrunkFix:
 
 
 #: the output columns, in order (locate's CSV contract)
-FIELDS = tuple(f.name for f in fields(TrunkFix))
+FIELDS = tuple(f.name for f in fields(TrunkFix) if f.metadata.get("column", True))

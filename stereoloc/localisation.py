@@ -332,7 +332,23 @@ def _fixes(rect, g, boxes, matches, fronts, sigmas, rays, naive, opts, image_nam
         todo.append((k, b, base, flags, d, radius, sigma_d))
     if todo:
         _positions(rect, g, todo, opts, out)
+    for k, b in enumerate(boxes):
+        f = out[k]
+        m = matches.get(b.det_id) if b.geom is not None else None
+        if m is not None and math.isfinite(m.column_offset_px) and "ground_ray" not in f.flag_set:
+            off = _band_offset_m(rect, f.disparity_px, m.column_offset_px, f.distance_m)
+            if math.isfinite(off):
+                out[k] = replace(f, band_offset_m=off)
     return out
+
+
+def _band_offset_m(rect, d_px: float, offset_px: float, distance_m: float) -> float:
+    """How much farther (m) a contact at ``distance_m`` with disparity ``d_px`` is at
+    ``d_px + offset_px`` (range is proportional to ``1 / (d + doffs)``); NaN when undefined."""
+    den = d_px + offset_px + rect.doffs_px
+    if not (math.isfinite(den) and den > 0 and math.isfinite(distance_m)):
+        return _NAN
+    return float(distance_m * ((d_px + rect.doffs_px) / den - 1.0))
 
 
 def _positions(rect, g, todo, opts, out) -> None:

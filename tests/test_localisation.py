@@ -67,6 +67,20 @@ def test_contract_fields():
     assert DEFAULT_METHOD in METHODS and set(METHODS) >= {"naive", "band", "match"}
 
 
+def test_band_offset_travels_with_the_fix_but_is_not_a_column(example_pairs):
+    """``band_offset_m`` (TrunkFix, for the map) is set on the matcher's fixes, NaN on the ground
+    ray's and SGBM's, and stays out of the output contract."""
+    assert "band_offset_m" not in FIELDS
+    pr = example_pairs[0]
+    fixes = locate_pair(pr.rig, pr.left, pr.right, pr.labelled_boxes())
+    ok = [f for f in fixes if f.ok and "ground_ray" not in f.flag_set]
+    assert ok and all(math.isfinite(f.band_offset_m) and abs(f.band_offset_m) < 0.1 * f.distance_m for f in ok)
+    assert all(math.isnan(f.band_offset_m) for f in fixes
+               if "ground_ray" in f.flag_set or f.status in ("no_depth", "bad_box"))
+    band = locate_pair(pr.rig, pr.left, pr.right, pr.labelled_boxes(), method="band")
+    assert all(math.isnan(f.band_offset_m) for f in band)
+
+
 def test_example_rig_exact_boxes(example_pairs):
     e, dx, st = errors(example_pairs)
     assert len(st) >= 20 and st.count("ok") >= EXAMPLE_OK_SHARE * len(st)

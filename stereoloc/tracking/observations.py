@@ -82,6 +82,10 @@ class PairObservations:
     shared_range_m, shared_tangent_m : (K,) float or None
         The part of ``sigma_range_m`` / ``sigma_tangent_m`` that every observation of the same
         tree shares (fully correlated between pairs); None: none.
+    band_offset_m : (K,) float or None
+        Each fix's ``band_offset_m`` (:class:`~stereoloc.fixes.TrunkFix`: how much farther the
+        contact is at the disparity most of its band's columns see; NaN: not measured), read per
+        tree by :func:`stereoloc.mapping.shared.band_offset_bias`; None: none.
     """
 
     pair: int
@@ -97,6 +101,7 @@ class PairObservations:
     sigma_diameter_m: np.ndarray
     shared_range_m: np.ndarray | None = None
     shared_tangent_m: np.ndarray | None = None
+    band_offset_m: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(len(self.fix_index))
@@ -135,10 +140,10 @@ def observations_from_fixes(pair: int, image: str, fixes, *, focal_px: float, bo
         vals = (f.axis_x_m, f.axis_z_m, f.sigma_x_m, f.sigma_z_m, f.sigma_distance_m)
         if not all(math.isfinite(v) for v in vals):
             continue
-        rows.append((k, *vals, f.diameter_m, f.distance_m))
+        rows.append((k, *vals, f.diameter_m, f.distance_m, f.band_offset_m))
     n = len(rows)
-    a = np.array(rows, dtype=float).reshape(n, 8)
-    k, ax, az, sx, sz, sd, diam, dist = a.T
+    a = np.array(rows, dtype=float).reshape(n, 9)
+    k, ax, az, sx, sz, sd, diam, dist, band = a.T
     rng_m = np.hypot(ax, az)
     bearing = np.arctan2(ax, az)
     # diameter: two box edges at the trunk's distance, plus the relative model term and the
@@ -165,4 +170,5 @@ def observations_from_fixes(pair: int, image: str, fixes, *, focal_px: float, bo
     return PairObservations(pair=int(pair), image=str(image), fix_index=_ro(k, int), xz_m=_ro(np.stack([ax, az], 1)),
                             cov_m2=_ro(cov), range_m=_ro(rng_m), bearing_rad=_ro(bearing),
                             sigma_range_m=_ro(s_r), sigma_tangent_m=_ro(s_t), diameter_m=_ro(diam),
-                            sigma_diameter_m=_ro(s_diam), shared_range_m=_ro(sh_r), shared_tangent_m=_ro(sh_t))
+                            sigma_diameter_m=_ro(s_diam), shared_range_m=_ro(sh_r), shared_tangent_m=_ro(sh_t),
+                            band_offset_m=_ro(band))
