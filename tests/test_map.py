@@ -287,6 +287,65 @@ def test_excess_scatter_of_a_trees_observations_is_in_its_sigma():
     assert hits >= 0.4 * n_biased and false <= 0.05 * n_clean, (hits, n_biased, false, n_clean)
 
 
+def _band_biased(pairs, rng, trees_biased, sigma_m, noise_m):
+    """``pairs`` whose observations of the trees ``trees_biased`` are short along their rays by
+    ``sigma_m`` × ξ (ξ drawn once per tree: the same in every view, which no scatter shows), and
+    every observation's ``band_offset_m`` that bias back (0 for the other trees) plus noise of
+    σ ``noise_m`` per observation; the σ unchanged."""
+    from dataclasses import replace
+
+    xi = rng.normal(0, 1, 64)
+    out = []
+    for o in pairs:
+        hit = np.isin(o.fix_index, trees_biased)
+        bias = np.where(hit, sigma_m * xi[o.fix_index], 0.0)
+        er = np.stack([np.sin(o.bearing_rad), np.cos(o.bearing_rad)], 1)
+        q = o.xz_m - er * bias[:, None]
+        out.append(replace(o, xz_m=q, range_m=np.linalg.norm(q, axis=1), bearing_rad=np.arctan2(q[:, 0], q[:, 1]),
+                           band_offset_m=bias + rng.normal(0, noise_m, len(o))))
+    return out
+
+
+def test_band_offset_bias_of_a_trees_bands_is_in_its_sigma():
+    """A quarter of the trees are short by 3 cm × ξ in every view (ξ ~ N(0, 1) once per tree),
+    and their bands say so (band offsets that bias plus 1 cm of noise per observation; the
+    others' offsets are noise only): band_offset_bias finds those trees (and hardly any other)
+    and their σ then cover them; without it, and with the excess scatter alone (which cannot see
+    an error that does not change with the view), the map's σ are too small for them (trees seen
+    at least 3 times: the rule needs 3 offsets)."""
+    from stereoloc.mapping import band_offset_bias
+
+    biased = np.arange(0, 28, 4)
+    z_on, z_off, hits, false, n_biased, n_clean = [], [], 0, 0, 0, 0
+    for seed in range(12):
+        rng = np.random.default_rng(1100 + seed)
+        trees, poses, pairs = _synthetic(rng, sigma_r=0.015, sigma_t=0.003)
+        pairs = _band_biased(pairs, rng, biased, 0.03, 0.01)
+        for gate, z in ((0.95, z_on), (None, z_off)):
+            opts = MapOptions(graph=GraphOptions(range_scale_sigma=0.0), width_check=False, band_gate=gate)
+            m = build_map(pairs, options=opts)
+            near = [int(np.argmin(np.hypot(trees[:, 0] - t.x_m, trees[:, 1] - t.z_m))) for t in m.trees]
+            z.append(np.array([((t.x_m - trees[k, 0]) / t.sigma_x_m, (t.z_m - trees[k, 1]) / t.sigma_z_m)
+                               for t, k in zip(m.trees, near) if t.observations >= 3 and k in biased]))
+        tr = track(pairs)
+        sigma = band_offset_bias(pairs, tr.tree_of, tr.n_trees, gate_p=0.95)
+        truth_of = {}
+        for o, ids in zip(pairs, tr.tree_of):
+            truth_of.update(zip(ids.tolist(), o.fix_index.tolist()))
+        is_biased = np.isin([truth_of[j] for j in range(tr.n_trees)], biased)
+        seen3 = np.bincount(np.concatenate([ids[ids >= 0] for ids in tr.tree_of]), minlength=tr.n_trees) >= 3
+        hits += int(np.sum(sigma[is_biased & seen3] > 0))
+        false += int(np.sum(sigma[~is_biased] > 0))
+        n_biased += int((is_biased & seen3).sum())
+        n_clean += int((~is_biased).sum())
+    zr_on = float(np.sqrt(np.mean(np.concatenate(z_on) ** 2)))
+    zr_off = float(np.sqrt(np.mean(np.concatenate(z_off) ** 2)))
+    assert 0.75 < zr_on < 1.3, zr_on                  # measured 1.05
+    assert zr_off > 1.5, zr_off                       # measured 3.88
+    # measured: 30 of the 36 biased trees seen at least 3 times, 5 of 132 others
+    assert hits >= 0.7 * n_biased and false <= 0.08 * n_clean, (hits, n_biased, false, n_clean)
+
+
 def test_with_scale_uncertainty_adds_the_scaled_map_covariance():
     from stereoloc.mapping import MapEstimate, with_scale_uncertainty
 

@@ -6,12 +6,17 @@ that part. The graph's factors carry only the pairs' own noise
 (:func:`stereoloc.mapping.graph.build_graph`) and the shared part is added once to each tree's
 marginal here. It has two sources: a constant part of every trunk (``shared_range_m``,
 ``shared_tangent_m`` of :class:`~stereoloc.tracking.observations.PairObservations`; 0 by default,
-see there) and what a tree's own observations show (:func:`excess_scatter`): an occluder beside
-the trunk (a stake, weeds) biases the disparity and the edges by an amount that changes as the
-view moves, so those observations scatter beyond their own noise, and the mean of that bias over
-the pairs does not average away. Measured on the tuning drives: at 1280x720 the trees with a
-stake beside them shared 0.21 of the radius along the ray (0.05 for the others) and their
-observations' Q/dof had a median of 2.3 (0.6 for the others).
+see there) and what a tree's own observations show. An occluder beside the trunk (a stake,
+weeds) biases the disparity and the edges; where that bias changes as the view moves, those
+observations scatter beyond their own noise (:func:`excess_scatter`), and the mean of that bias
+over the pairs does not average away. Measured on the tuning drives: at 1280x720 the trees with
+a stake beside them shared 0.21 of the radius along the ray (0.05 for the others) and their
+observations' Q/dof had a median of 2.3 (0.6 for the others). Where the bias is about the same
+in every view (a stake standing in front of part of the band from every pair), the scatter does
+not show it, but each band does: its fit, which weights pixels by their gradient energy, follows
+the occluder's strong silhouette edges, while most of its columns see the trunk behind
+(``TrunkFix.band_offset_m``). A tree whose observations' band offsets agree in sign beyond their
+scatter shares that offset (:func:`band_offset_bias`).
 
 A tree's fused position is (to first order) the information-weighted mean of its observations
 in M, ``p = A⁻¹ Σ_k W_k y_k`` with ``A = Σ_k W_k``. An error ``b`` common to all of them, seen
@@ -28,7 +33,7 @@ from ..tracking.motion import local_from_map, rotation
 from .graph import own_sigmas
 from .solve import MapEstimate
 
-__all__ = ["excess_scatter", "shared_tree_covariance", "with_shared_errors"]
+__all__ = ["excess_scatter", "band_offset_bias", "shared_tree_covariance", "with_shared_errors"]
 
 
 def shared_tree_covariance(pairs, tree_of, headings_rad, n_trees: int, tree_extra=None) -> np.ndarray:
@@ -124,9 +129,60 @@ def excess_scatter(pairs, tree_of, est: MapEstimate, *, gate_p: float = 0.0) -> 
     return np.sqrt(np.where((cnt >= 3) & np.isfinite(tau2) & (q > gate), tau2, 0.0))
 
 
-def with_shared_errors(est: MapEstimate, pairs, tree_of, *, scatter_gate: float | None = 0.95) -> MapEstimate:
+def band_offset_bias(pairs, tree_of, n_trees: int, *, gate_p: float = 0.95) -> np.ndarray:
+    """Per tree, the σ (m) along its rays of a range bias its bands show in every view: the
+    mean of its observations' band offsets (``band_offset_m``: how much farther the contact is
+    at the disparity most of the band's columns see than at the band's fit), weighted by
+    1 / own σ², when it differs from 0 beyond the two-sided ``gate_p`` quantile of Student's t
+    with ``n - 1`` degrees of freedom (its standard error from the offsets' own weighted scatter
+    about the mean); 0 for a tree with fewer than 3 measured offsets or below the gate.
+
+    One band's offset is mostly noise (the median of a few columns against a fit over all of
+    them); a trunk that an occluder stands in front of from every view gives offsets of one sign
+    in all its pairs. The fit may lie anywhere between the two, so the mean offset, with its
+    standard error in quadrature (``sqrt(mean² + se²)``), is taken as the σ of an error all the
+    tree's observations share.
+
+    Returns
+    -------
+    (n_trees,) float
+    """
+    acc = np.zeros((n_trees, 4))                  # n, Σw, Σw o, Σw o²
+    for obs, ids in zip(pairs, tree_of):
+        if obs is None or not len(obs) or obs.band_offset_m is None:
+            continue
+        ids = np.asarray(ids)
+        o = obs.band_offset_m
+        keep = (ids >= 0) & np.isfinite(o)
+        if not keep.any():
+            continue
+        w = 1.0 / own_sigmas(obs)[0][keep] ** 2
+        ok = o[keep]
+        np.add.at(acc, ids[keep], np.stack([np.ones_like(w), w, w * ok, w * ok * ok], 1))
+    from scipy.stats import t as student_t
+
+    cnt, s1, s1o, s1o2 = acc.T
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = s1o / s1
+        se2 = np.maximum(s1o2 / s1 - mean ** 2, 0.0) * cnt / np.maximum(cnt - 1.0, 1.0) / cnt
+        t = np.abs(mean) / np.sqrt(se2)
+        crit = student_t.ppf(0.5 + gate_p / 2.0, np.maximum(cnt - 1.0, 1.0))
+    return np.where((cnt >= 3) & np.isfinite(mean) & (t > crit), np.sqrt(mean ** 2 + se2), 0.0)
+
+
+def with_shared_errors(est: MapEstimate, pairs, tree_of, *, scatter_gate: float | None = 0.95,
+                       band_gate: float | None = 0.95) -> MapEstimate:
     """``est`` with each tree's shared observation error in its covariance (see the module);
-    with ``scatter_gate`` (not None) also its excess scatter (:func:`excess_scatter`, that gate)."""
+    with ``scatter_gate`` (not None) also its excess scatter (:func:`excess_scatter`, that gate),
+    with ``band_gate`` (not None) the bias its bands show (:func:`band_offset_bias`, that gate).
+    Along the rays the larger of the two is taken: both estimate the σ of one shared error (the
+    scatter from how much the bias varies, which the module takes as its size; the bands from
+    its mean), so adding them would count a stake twice."""
+    n = len(est.tree_xz)
     extra = excess_scatter(pairs, tree_of, est, gate_p=scatter_gate) if scatter_gate is not None else None
-    add = shared_tree_covariance(pairs, tree_of, est.poses[:, 2], len(est.tree_xz), extra)
+    if band_gate is not None:
+        band = band_offset_bias(pairs, tree_of, n, gate_p=band_gate)
+        extra = np.zeros((n, 2)) if extra is None else extra.copy()
+        extra[:, 0] = np.maximum(extra[:, 0], band)
+    add = shared_tree_covariance(pairs, tree_of, est.poses[:, 2], n, extra)
     return MapEstimate(est.poses, est.pose_cov, est.tree_xz, est.tree_cov + add)

@@ -33,7 +33,10 @@ class MapOptions:
     ``width_check``: inflate the σ of partly hidden observations, boxes narrower than their tree
     (:mod:`stereoloc.mapping.occlusion`); ``scatter_gate``: the χ² quantile above which a tree's
     excess scatter is added to its σ as an error its observations share
-    (:func:`stereoloc.mapping.shared.excess_scatter`), None: not at all."""
+    (:func:`stereoloc.mapping.shared.excess_scatter`), None: not at all; ``band_gate``: the
+    two-sided Student-t quantile beyond which a tree's mean band offset is added to its σ along
+    its rays as an error its observations share (:func:`stereoloc.mapping.shared.band_offset_bias`),
+    None: not at all."""
 
     track: TrackOptions = field(default_factory=TrackOptions)
     graph: GraphOptions = field(default_factory=lambda: GraphOptions(range_scale_sigma=range_scale_sigma()))
@@ -46,6 +49,7 @@ class MapOptions:
     confirm_max_m: float = 12.0
     width_check: bool = True
     scatter_gate: float | None = 0.95
+    band_gate: float | None = 0.95
 
 
 @dataclass(frozen=True)
@@ -193,7 +197,8 @@ def build_map(pairs, *, odometry=None, options: MapOptions | None = None, names=
     # the merge above compares nearby trees (a common scale error cancels, and so does a trunk's
     # own error for two copies of one tree); the map's σ carry both
     if opts.graph.shared_errors:
-        est = with_shared_errors(est, obs, tracks.tree_of, scatter_gate=opts.scatter_gate)
+        est = with_shared_errors(est, obs, tracks.tree_of, scatter_gate=opts.scatter_gate,
+                                 band_gate=opts.band_gate)
     est = with_scale_uncertainty(est, problem.range_scale_sigma)
     return _read_map(obs, tracks, problem, est, opts, list(names))
 
