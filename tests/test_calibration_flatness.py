@@ -161,3 +161,56 @@ def test_a_bent_solve_that_fits_worse_is_not_trusted(monkeypatch):
     text = _board_reason(shape, fx_px=520.0, baseline_m=0.06)
     assert "the board is not flat" in text and "fitted the views worse" in text
     assert "glue the print flat" in text
+
+
+@functools.lru_cache(maxsize=None)
+def _mixed_views(detector_bow_mm: float, others_bow_mm: float = 0.0):
+    """A board's views with three corner methods: the detector's corners those of a board bowed
+    ``detector_bow_mm`` (same poses) with less noise, subpix and saddle those of one bowed
+    ``others_bow_mm``: with a flat one, a corner bias that looks like a bow and that the held-out
+    error prefers."""
+    from stereoloc.sim.calib import CalibLook, calibration_views
+    from stereoloc.sim.rigs import cheap_rig
+
+    rig = cheap_rig()
+    flat = calibration_views(rig, BOARD, N_VIEWS, seed=41, images=False,
+                             look=CalibLook(bow_mm=others_bow_mm, bow_axis_deg=70.0, distance_m=(0.6, 1.5)))
+    bent = calibration_views(rig, BOARD, N_VIEWS, seed=41, images=False,
+                             look=CalibLook(bow_mm=detector_bow_mm, bow_axis_deg=70.0, distance_m=(0.6, 1.5)))
+    rng = np.random.default_rng(5)
+    size = rig.left.image_size
+    pairs = []
+    for k, (f, b) in enumerate(zip(flat, bent)):
+        cs = []
+        for cf, cb in ((f.corners_left, b.corners_left), (f.corners_right, b.corners_right)):
+            cand = {"detector": cb + rng.normal(0.0, 0.5 * NOISE_PX, cb.shape),
+                    "subpix": cf + rng.normal(0.0, NOISE_PX, cf.shape),
+                    "saddle": cf + rng.normal(0.0, 2 * NOISE_PX, cf.shape)}
+            cs.append(Corners(cand["detector"], f.ids, size, "synthetic", candidates=cand))
+        pairs.append(pair_corners(cs[0], cs[1], BOARD, left_name=f"left{k:02d}", right_name=f"right{k:02d}"))
+    return rig, tuple(pairs)
+
+
+@pytest.mark.slow
+def test_a_bow_only_one_corner_method_sees_is_its_bias():
+    """The held-out error picks the detector's corners; they alone see a bow; the calibration
+    takes the next method, whose board is flat, says why, and its focal length is the true one."""
+    from stereoloc.calibration import calibrate_stereo
+
+    rig, pairs = _mixed_views(0.8)
+    cal = calibrate_stereo(list(pairs), BOARD, distortion="k1k2")
+    scores = {k: v for k, v in cal.refinement_scores.items() if np.isfinite(v)}
+    assert min(scores, key=scores.get) == "detector"
+    assert cal.refinement == "subpix"
+    assert cal.board_shape is not None and not cal.board_shape.bent
+    assert any("a bias of the detector corners" in w for w in cal.warnings)
+    fx = cal.rig.left.K[0, 0]
+    assert abs(fx / rig.left.K[0, 0] - 1) < 0.002
+    # a refinement the user chose is kept as it is
+    given = calibrate_stereo(list(pairs), BOARD, distortion="k1k2", refinement="detector")
+    assert given.board_shape.bent and given.refinement == "detector"
+    # every method sees the bow: the board is bent, and the held-out choice stands
+    _, bowed = _mixed_views(0.8, 0.8)
+    cal = calibrate_stereo(list(bowed), BOARD, distortion="k1k2")
+    assert cal.refinement == "detector" and cal.board_shape.bent
+    assert not any("a bias of" in w for w in cal.warnings)

@@ -20,7 +20,8 @@ from ..errors import CalibrationError, ValidationError
 from ..rig import ImageSize
 from .solve import _heldout_rms
 
-__all__ = ["REFINEMENT_CHOICES", "REFINEMENT_FOLDS", "select_refinement", "apply_refinement"]
+__all__ = ["REFINEMENT_CHOICES", "REFINEMENT_FOLDS", "select_refinement", "apply_refinement",
+           "flat_by_other_corners"]
 
 #: ``refinement`` choices of :func:`stereoloc.calibration.calibrate_stereo`.
 REFINEMENT_CHOICES = ("auto",) + REFINEMENTS
@@ -81,3 +82,36 @@ def select_refinement(views: Sequence[CornerPair], board: Board, size: ImageSize
     if not finite:
         return "detector", scores
     return min(finite, key=finite.get), scores
+
+
+def flat_by_other_corners(views: Sequence[CornerPair], board: Board, size: ImageSize, model: str,
+                          scores: dict[str, float], chosen: str, shape):
+    """Another refinement whose corners see the board flat where ``chosen``'s see it bent.
+
+    A bow is the board's, so every corner method must see the same one. A corner bias that grows
+    with the distance from the board's centre (the detector's own sub-pixel output on small,
+    blurred squares) looks like a bow, and it is consistent from view to view, so the held-out
+    error that picked ``chosen`` does not see it (measured: an 8x6 board of 25 mm on an unseen
+    848x480 rig, the detector's corners 0.105 px held out, a bow of 0.2 mm on a flat board and the
+    focal length 0.46 % off; the subpix corners 0.120 px, flat, 0.002 % off). So when ``shape``
+    (:class:`~stereoloc.calibration.flatness.BoardShape` of ``chosen``) is bent, the other methods
+    are tried in the order of their held-out error: the first whose board is flat and whose bow
+    differs from ``chosen``'s by more than BOW_SIGMAS combined standard deviations is returned
+    as ``(method, its BoardShape)``; None when every method sees the bend (a bent board) or none
+    could be solved."""
+    from .flatness import BOW_SIGMAS, board_shape
+    from .solve import solve
+
+    if shape is None or not shape.bent:
+        return None
+    for m in sorted((k for k, v in scores.items() if k != chosen and np.isfinite(v)), key=scores.get):
+        vm = apply_refinement(views, m)
+        try:
+            other = board_shape(vm, board, size, model, solve(vm, board, size, model))
+        except CalibrationError:
+            continue
+        if other is None or other.bent:
+            continue
+        if abs(shape.bow_mm - other.bow_mm) > BOW_SIGMAS * float(np.hypot(shape.bow_std_mm, other.bow_std_mm)):
+            return m, other
+    return None

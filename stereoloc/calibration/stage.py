@@ -17,7 +17,7 @@ from ..errors import CalibrationError, ValidationError
 from ..rig import CalibrationQuality, CameraModel, ImageSize, RejectedView, StereoRig
 from .flatness import BoardShape, board_shape
 from .quality import Coverage, ViewError, _coverage, _param_std, _verdict, stereo_checks
-from .refinement import REFINEMENT_CHOICES, apply_refinement, select_refinement
+from .refinement import REFINEMENT_CHOICES, apply_refinement, flat_by_other_corners, select_refinement
 from .uncertainty import DEPTH_CHECK_M, combine_std, depth_std_pct, jackknife_std, model_std
 from .solve import (DISTORTION_CHOICES, MIN_PAIRS, MIN_VIEWS_MODEL_SELECTION, RECOMMENDED_PAIRS, _N_DIST,
                     _ROS_MODEL, _cv2, _reject_loop, select_distortion_model)
@@ -203,12 +203,35 @@ def calibrate_stereo(pairs: Sequence[CornerPair], board: Board, *, image_size: I
         warnings.append(f"only {len(usable)} usable pairs; {RECOMMENDED_PAIRS} or more give a more "
                         "reliable calibration")
     ref_scores: dict[str, float] = {}
-    if refinement == "auto":
+    auto = refinement == "auto"
+    if auto:
         refinement, ref_scores = select_refinement(usable, board, size, seed=seed)
-    usable = apply_refinement(usable, refinement)
+    rest = dict(distortion=distortion, reject=reject_outliers, min_pairs=min_pairs, seed=seed,
+                depth_target_pct=depth_target_pct, jackknife=jackknife)
+    result, active = _calibrate_refined(pairs, board, size, apply_refinement(usable, refinement), rejected,
+                                        rejected_err, warnings, refinement, ref_scores, **rest)
+    # a bow that only one corner method sees is that method's bias, not the board's
+    alt = flat_by_other_corners(active, board, size, result.distortion, ref_scores, refinement,
+                                result.board_shape) if auto else None
+    if alt is not None:
+        m, flat = alt
+        b = result.board_shape
+        note = (f"the {refinement} corners see the board bowed {b.bow_mm:+.2f} mm (+-{b.bow_std_mm:.2f}), the "
+                f"{m} corners see it flat ({flat.bow_left_mm:+.2f} / {flat.bow_right_mm:+.2f} mm): a bias of the "
+                f"{refinement} corners, not a bent board; the {m} corners are used")
+        result, _ = _calibrate_refined(pairs, board, size, apply_refinement(usable, m), rejected, rejected_err,
+                                       warnings + [note], m, ref_scores, **rest)
+    return result
+
+
+def _calibrate_refined(pairs, board, size, usable, rejected, rejected_err, warnings, refinement, ref_scores, *,
+                       distortion, reject, min_pairs, seed, depth_target_pct, jackknife) -> StereoCalibration:
+    """:func:`calibrate_stereo` from the usable views with their corners refined by
+    ``refinement``: the outlier loop and model choice, the checks, the standard deviations and
+    the verdict. Returns the calibration and the views it used (their corners)."""
+    rejected, rejected_err, warnings = list(rejected), list(rejected_err), list(warnings)
     model, model_scores, (sol, active, out, thr, rounds, dropped) = _solve_model(
-        usable, board, size, distortion, reject=reject_outliers, min_pairs=min_pairs, seed=seed,
-        warnings=warnings)
+        usable, board, size, distortion, reject=reject, min_pairs=min_pairs, seed=seed, warnings=warnings)
     for p, err, reason in out:
         rejected.append(RejectedView(p.left_name, p.right_name, reason))
         rejected_err.append(err)
@@ -243,7 +266,7 @@ def calibrate_stereo(pairs: Sequence[CornerPair], board: Board, *, image_size: I
         warnings=tuple(warnings), outlier_threshold_px=float(thr), rounds=rounds, corners_dropped=dropped,
         refinement=refinement, refinement_scores=ref_scores, param_std_solver=std_solver,
         param_std_jackknife=std_jk, param_std_model=std_model, depth_std_pct=depth_pct,
-        depth_target_pct=float(depth_target_pct), param_std_board=std_board, board_shape=shape)
+        depth_target_pct=float(depth_target_pct), param_std_board=std_board, board_shape=shape), active
 
 
 def _rig(sol, model, size, board, chk, active, rejected, std, verdict, reasons, rms_l, rms_r) -> StereoRig:

@@ -153,8 +153,7 @@ def _markdown(cal, d: dict[str, Any], figures: Sequence[str]) -> str:
              f"bow {cal.board_shape.bow_left_mm:+.2f} / {cal.board_shape.bow_right_mm:+.2f} mm (left / right, "
              f"+-{cal.board_shape.bow_std_mm:.2f}): " + ("NOT flat" if cal.board_shape.bent else "flat"),
              "a bent board fitted to the views; a bend is in the standard deviations when found"),
-            ("corner refinement", cal.refinement,
-             "chosen by held-out reprojection error on these views" if cal.refinement_scores else ""),
+            ("corner refinement", cal.refinement, _refinement_why(cal)),
             ("views used / rejected", f"{len(cal.views)} / {len(cal.rejected)}", ""),
             ("single corners left out", str(cal.corners_dropped),
              "corners the detector misplaced (residual > 6 robust sigmas and > 1 px)"),
@@ -248,3 +247,15 @@ def save_calibrated_rig(cal, path: str | os.PathLike) -> Path:
     note = (f"calibrated by stereoloc from {len(cal.views)} pairs ({len(cal.rejected)} left out); "
             f"verdict {cal.verdict}")
     return save_rig(cal.rig, path, note=note)
+
+
+def _refinement_why(cal) -> str:
+    """How the corner refinement was chosen (the report's table)."""
+    finite = {k: v for k, v in cal.refinement_scores.items() if v == v}
+    if not finite:
+        return ""
+    best = min(finite, key=finite.get)
+    if best == cal.refinement:
+        return "chosen by held-out reprojection error on these views"
+    return (f"held-out reprojection error preferred {best}, whose corners alone saw the board bent (a bias "
+            f"of those corners); the next method that saw it flat")
