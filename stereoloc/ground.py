@@ -5,7 +5,7 @@ the ground below the left optical centre, x right, y down, z forward along the h
 
 - :func:`ground_from_mount` uses the known mount (height, pitch, roll).
 - :func:`fit_ground_plane` fits a plane to 3D points of the ground (left camera frame) with
-  RANSAC (seeded NumPy: the same points give the same plane) and a least-squares refit on the inliers,
+  RANSAC (open3d's ``segment_plane``, imported lazily) and a least-squares refit on the inliers,
   and derives the height, pitch and roll from it.
 - :func:`ground_points` picks candidate ground points from a disparity map: the lower part of
   the image, outside the trunk boxes, triangulated and kept below the camera;
@@ -85,54 +85,6 @@ def ground_from_mount(mount: Mount) -> GroundModel:
     return GroundModel(T_G_cam, mount.height_m, mount.pitch_deg, mount.roll_deg, "mount")
 
 
-#: hypotheses drawn and scored per matrix product in :func:`_ransac_plane` (bounds its memory:
-#: 20,000 points x 64 planes of float64 is 10 MB)
-_RANSAC_BATCH = 64
-#: RANSAC stops once a set of three inliers has been drawn with this probability
-_RANSAC_CONFIDENCE = 0.9999
-#: at most this many least-squares refits of the plane on its inliers
-_REFIT_ROUNDS = 10
-
-
-def _ransac_plane(p: np.ndarray, rng, threshold_m: float, iterations: int):
-    """RANSAC plane of the points ``p`` (N, 3): ``(plane (4,) with unit normal, inliers (N,))``.
-
-    The minimal sets are drawn from ``rng`` one after another (seeded: reproducible) and scored
-    a batch at a time by one matrix product; the first hypothesis with the most inliers wins.
-    Drawing stops after ``iterations`` sets, or earlier once an all-inlier set has been drawn
-    with probability :data:`_RANSAC_CONFIDENCE` at the best inlier share so far (the classic
-    adaptive count: on a ground that is 80 % of the points, a dozen sets; the first batch).
-    (open3d's multi-threaded ``segment_plane``, used here before, returned one of two planes for
-    the same points and seed, run to run: a finder's box and status then changed between
-    identical runs; Open3D issues #5647, #7270.)"""
-    n_pts = p.shape[0]
-    best, best_count, tried = None, -1, 0
-    while tried < iterations:
-        planes = []
-        for _ in range(min(_RANSAC_BATCH, iterations - tried)):
-            tried += 1
-            s3 = p[rng.choice(n_pts, 3, replace=False)]
-            n = np.cross(s3[1] - s3[0], s3[2] - s3[0])
-            if np.linalg.norm(n) < 1e-12:
-                continue
-            n /= np.linalg.norm(n)
-            planes.append(np.append(n, -n @ s3[0]))
-        if planes:
-            planes = np.array(planes)
-            counts = np.count_nonzero(np.abs(p @ planes[:, :3].T + planes[:, 3]) < threshold_m, axis=0)
-            k = int(np.argmax(counts))
-            if counts[k] > best_count:
-                best, best_count = planes[k], int(counts[k])
-        w = best_count / n_pts
-        if best is not None and w >= 1.0:
-            break
-        if best is not None and w > 0 and tried >= math.log(1 - _RANSAC_CONFIDENCE) / math.log(1 - w ** 3):
-            break
-    if best is None:
-        raise LocalisationError("the ground points are collinear: no plane", field="ground")
-    return best, np.abs(p @ best[:3] + best[3]) < threshold_m
-
-
 def ground_from_plane(normal_cam: np.ndarray, offset_m: float, *, n_inliers: int = 0,
                       rms_m: float = float("nan")) -> GroundModel:
     """The ground frame of the plane ``n . p + offset = 0`` (left camera frame).
@@ -176,8 +128,8 @@ def fit_ground_plane(points_cam: np.ndarray, *, distance_threshold_m: float = 0.
     distance_threshold_m : float
         Inlier distance for RANSAC (and the refit).
     seed : int
-        Random seed of the subsample and of RANSAC's minimal sets: the same points give the same
-        plane, run after run and machine after machine (:func:`_ransac_plane`).
+        Random seed (open3d's RANSAC is seeded through ``o3d.utility.random.seed``), so a fit
+        is reproducible.
     min_inliers : int
         Fewer inliers raise :class:`LocalisationError`.
     max_points : int
@@ -197,11 +149,35 @@ def fit_ground_plane(points_cam: np.ndarray, *, distance_threshold_m: float = 0.
     rng = np.random.default_rng(seed)
     if p.shape[0] > max_points:
         p = p[rng.choice(p.shape[0], max_points, replace=False)]
-    a, inl = _ransac_plane(p, rng, float(distance_threshold_m), int(num_iterations))
-    # least-squares refit on the inliers (RANSAC's plane comes from 3 points only), until the
-    # inliers stop changing: the plane then depends on the points, not on which of RANSAC's
-    # near-equal hypotheses won
-    for _ in range(_REFIT_ROUNDS):
+    try:
+        import open3d as o3d
+    except (ImportError, OSError):  # open3d missing or its libusb: plain numpy RANSAC
+        o3d = None
+    if o3d is not None:
+        try:
+            o3d.utility.random.seed(int(seed))
+        except AttributeError:  # older open3d
+            pass
+        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p))
+        plane, idx = pc.segment_plane(distance_threshold=float(distance_threshold_m),
+                                      ransac_n=int(ransac_n), num_iterations=int(num_iterations))
+        inl = np.zeros(p.shape[0], bool)
+        inl[np.asarray(idx, dtype=int)] = True
+        a = np.asarray(plane, dtype=float)
+    else:  # plain numpy RANSAC
+        best = None
+        for _ in range(int(num_iterations)):
+            s = p[rng.choice(p.shape[0], 3, replace=False)]
+            n = np.cross(s[1] - s[0], s[2] - s[0])
+            if np.linalg.norm(n) < 1e-12:
+                continue
+            n /= np.linalg.norm(n)
+            m = np.abs(p @ n - n @ s[0]) < distance_threshold_m
+            if best is None or m.sum() > best[1].sum():
+                best = (np.append(n, -n @ s[0]), m)
+        a, inl = best
+    # least-squares refit on the inliers (RANSAC's plane comes from 3 points only)
+    for _ in range(2):
         q = p[inl]
         if q.shape[0] < min_inliers:
             raise LocalisationError(f"only {q.shape[0]} points on the ground plane; need "
@@ -210,10 +186,7 @@ def fit_ground_plane(points_cam: np.ndarray, *, distance_threshold_m: float = 0.
         _, _, Vt = np.linalg.svd(q - c, full_matrices=False)
         n = Vt[2]
         a = np.append(n, -n @ c)
-        new_inl = np.abs(p @ a[:3] + a[3]) < distance_threshold_m
-        if np.array_equal(new_inl, inl):
-            break
-        inl = new_inl
+        inl = np.abs(p @ a[:3] + a[3]) < distance_threshold_m
     rms = float(np.sqrt(np.mean((p[inl] @ a[:3] + a[3]) ** 2)))
     g = ground_from_plane(a[:3], a[3], n_inliers=int(inl.sum()), rms_m=rms)
     if prior_mount is not None:

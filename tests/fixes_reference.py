@@ -85,6 +85,24 @@ def _jittered(boxes, seed: int):
     return out
 
 
+def _without_open3d(fn):
+    """``fn()`` with open3d unimportable, so the ground plane comes from the seeded NumPy RANSAC
+    of :func:`stereoloc.ground.fit_ground_plane`: open3d's multi-threaded ``segment_plane`` gave
+    different planes from run to run under CPU load, even seeded."""
+    saved = sys.modules.get("open3d", _MISSING)
+    sys.modules["open3d"] = None                   # import open3d -> ImportError
+    try:
+        return fn()
+    finally:
+        if saved is _MISSING:
+            del sys.modules["open3d"]
+        else:
+            sys.modules["open3d"] = saved
+
+
+_MISSING = object()
+
+
 def run_variant(pr, variant: str, name: str):
     """The fixes of one variant on one rendered pair."""
     from stereoloc.detection import Detection
@@ -98,7 +116,7 @@ def run_variant(pr, variant: str, name: str):
     if variant in ("band", "band-roi", "naive"):
         return locate_pair(rig, pr.left, pr.right, boxes, method=variant, **kw)
     if variant == "match_auto":
-        return locate_pair(rig, pr.left, pr.right, boxes, ground="auto", **kw)
+        return _without_open3d(lambda: locate_pair(rig, pr.left, pr.right, boxes, ground="auto", **kw))
     if variant == "jitter":
         return locate_pair(rig, pr.left, pr.right, _jittered(boxes, 11), **kw,
                            options=LocateOptions(box_sigma_px=2.0))

@@ -6,9 +6,9 @@ order of floating-point operations (see tests/fixes_reference.py). A change
 that moves results on purpose regenerates the reference (``python tests/fixes_reference.py
 --write``) and says why in its commit; a refactoring never does.
 
-OpenCV runs single-threaded here, as when the reference was written; the ``ground="auto"`` cases
-fit their plane with fit_ground_plane's seeded NumPy RANSAC (open3d's multi-threaded RANSAC,
-used before, gave different planes from run to run under CPU load).
+OpenCV runs single-threaded here, as when the reference was written, and the ``ground="auto"``
+cases fit their plane with the seeded NumPy RANSAC (tests/fixes_reference.py): open3d's
+multi-threaded RANSAC gave different planes from run to run under CPU load.
 """
 from __future__ import annotations
 
