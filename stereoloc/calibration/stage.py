@@ -225,7 +225,8 @@ def calibrate_stereo(pairs: Sequence[CornerPair], board: Board, *, image_size: I
 
 
 def _calibrate_refined(pairs, board, size, usable, rejected, rejected_err, warnings, refinement, ref_scores, *,
-                       distortion, reject, min_pairs, seed, depth_target_pct, jackknife) -> StereoCalibration:
+                       distortion, reject, min_pairs, seed, depth_target_pct, jackknife,
+                       ) -> tuple[StereoCalibration, list[CornerPair]]:
     """:func:`calibrate_stereo` from the usable views with their corners refined by
     ``refinement``: the outlier loop and model choice, the checks, the standard deviations and
     the verdict. Returns the calibration and the views it used (their corners)."""
