@@ -457,25 +457,11 @@ def _leave_one_out_all(X, inl, member, cost, y, var, need, prior, Xq, leave_out)
         C = 1.0 / np.where(good, N[:, 0, 0], 1.0)
         pred, pvar = Xq[:, 0] * C * rhs[:, 0], Xq[:, 0] * C * Xq[:, 0]
     else:
-        Ci, good = _inv_each(N)
+        Ci, good = np.linalg.inv(N), np.ones(q, bool)     # the prior makes every N positive definite
         pred = np.einsum("ip,ip->i", Xq, np.einsum("ipq,iq->ip", Ci, rhs))
         pvar = np.einsum("ip,ipq,iq->i", Xq, Ci, Xq)
     ok &= good
     return np.where(ok, pred, np.nan), np.where(ok, pvar, np.nan), keep, ok
-
-
-def _inv_each(N):
-    """Inverses of a stack of matrices (k, p, p) and which exist (a singular one is zeros)."""
-    try:
-        return np.linalg.inv(N), np.ones(len(N), bool)
-    except np.linalg.LinAlgError:
-        Ci, good = np.zeros_like(N), np.zeros(len(N), bool)
-        for i in range(len(N)):
-            try:
-                Ci[i], good[i] = np.linalg.inv(N[i]), True
-            except np.linalg.LinAlgError:
-                pass
-        return Ci, good
 
 
 def _chi2_drop_all(X, y, var, keeps) -> np.ndarray:

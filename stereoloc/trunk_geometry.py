@@ -56,12 +56,13 @@ def _proj(P, x, y, z):
             (P[1][0] * x + P[1][1] * y + P[1][2] * z + P[1][3]) / w)
 
 
-@lru_cache(maxsize=16)
+@lru_cache(maxsize=4)
 def _slope_constants(rect, ground):
     """What :func:`trunk_slopes` needs of a pair's rectification and ground frame, as nested
     lists (computed once per pair, not once per trunk): G's up axis in the rectified frame (the
     rectified camera's without a ground frame) and the two projections. (Both values hash by
-    identity; the cache holds the last few pairs'.)"""
+    identity; the cache holds the last few pairs', and so keeps at most 4 rectifications
+    alive.)"""
     up = ground.up_cam.tolist() if ground is not None else [0.0, -1.0, 0.0]
     R1 = rect.R1.tolist()
     ur = [R1[i][0] * up[0] + R1[i][1] * up[1] + R1[i][2] * up[2] for i in range(3)]
@@ -138,7 +139,7 @@ def edge_base_px(cam, box, u_px: float, pitch_deg: float = 0.0) -> tuple[float, 
     return out[0], out[1]
 
 
-@lru_cache(maxsize=16)
+@lru_cache(maxsize=4)
 def _down_rect(rect, ground) -> list:
     """G's down axis in the rectified frame (row 1 of R_G_cam @ R1^T), once per pair."""
     return (ground.T_G_cam[1, :3] @ rect.R1.T).tolist()

@@ -140,3 +140,28 @@ def test_weighted_least_squares_singular_designs():
     m = np.ones(6, bool)
     e = y - X[:, 1] * (np.sum(w * X[:, 1] * y) / np.sum(w * X[:, 1] ** 2))
     assert _wchi2(twin, y, 1.0 / w, m) == pytest.approx(float(e @ (w * e)), rel=1e-9)
+
+
+def test_batched_chi2_drop_equals_the_one_at_a_time_one():
+    """The ground check's chi-square drop for many consensus sets at once equals it one set at a
+    time: on sets of 4 rows or more (the full model's consensus has at least 4), and through the
+    one-at-a-time fallback when the full design is singular (every trunk at the image centre:
+    the tilt column is zero and the normal equations have no inverse)."""
+    from stereoloc.ground import _chi2_drop, _chi2_drop_all
+
+    rng = np.random.default_rng(3)
+    X = np.column_stack([np.ones(7), rng.uniform(-0.5, 0.5, 7), rng.uniform(5, 40, 7)])
+    y = rng.normal(0, 0.2, 7)
+    var = rng.uniform(0.01, 0.05, 7)
+    keeps = np.ones((3, 7), bool)
+    keeps[1, 2] = False
+    keeps[2, 4:] = False
+    one = np.array([_chi2_drop(X, y, var, k) for k in keeps])
+    assert np.allclose(_chi2_drop_all(X, y, var, keeps), one, rtol=1e-9, atol=1e-12)
+    assert np.all(one >= -1e-9)                          # more parameters never fit worse
+    Xs = X.copy()
+    Xs[:, 1] = 0.0
+    with pytest.raises(np.linalg.LinAlgError):
+        np.linalg.inv(np.einsum("r,rp,rq->pq", 1.0 / var, Xs, Xs))
+    one = np.array([_chi2_drop(Xs, y, var, k) for k in keeps])
+    assert np.allclose(_chi2_drop_all(Xs, y, var, keeps), one, rtol=1e-9, atol=1e-12)

@@ -281,27 +281,22 @@ def _median(a) -> float:
 
 
 class _Strip:
-    """Right-image strip samples (h, m) float64 and their central x-difference (h, m - 2)
-    (column j of ``dx`` is the derivative at strip column j + 1), computed once per match with
-    the forward differences of both (each interpolation reads a window of them).
+    """Right-image strip samples (h, m) float64, prepared once per match for its interpolation
+    windows: ``q`` (4, h, m - 3) holds, at column k - 1, the samples and their forward
+    differences at strip column k, and the central x-difference (the derivative, at strip
+    columns 1 .. m - 2) and its forward difference at column k - 1, so the window of the shift
+    with integer part k is ``q[:, :, k - 1:k - 1 + n]`` (:meth:`window`, :func:`_interp`)."""
 
-    ``q`` (4, h, m - 3) holds the four of them aligned by interpolation window: column k - 1
-    of ``q`` is (``s``, ``ds`` at column k; ``dx``, ``ddx`` at column k - 1), so the window of
-    the shift with integer part k is ``q[:, :, k - 1:k - 1 + n]`` (:meth:`window`)."""
-
-    __slots__ = ("s", "dx", "m", "ds", "ddx", "q")
+    __slots__ = ("m", "q")
 
     def __init__(self, s: np.ndarray):
-        self.s = s
-        self.dx = 0.5 * (s[:, 2:] - s[:, :-2])
         self.m = m = s.shape[1]
-        self.ds = s[:, 1:] - s[:, :-1]
-        self.ddx = self.dx[:, 1:] - self.dx[:, :-1]
+        dx = 0.5 * (s[:, 2:] - s[:, :-2])
         q = np.empty((4, s.shape[0], max(m - 3, 0)))
         q[0] = s[:, 1:m - 2]
-        q[1] = self.ds[:, 1:m - 2]
-        q[2] = self.dx[:, :m - 3]
-        q[3] = self.ddx
+        q[1] = (s[:, 1:] - s[:, :-1])[:, 1:m - 2]
+        q[2] = dx[:, :m - 3]
+        q[3] = dx[:, 1:] - dx[:, :-1]
         self.q = q
 
     def window(self, k: int, n: int, mask) -> np.ndarray:
@@ -321,8 +316,8 @@ def _interp(S64: _Strip, d, d_hi, n):
         return None
     # linear interpolant a1 + f * (a2 - a1); its derivative from central differences at both
     # neighbours
-    return (S64.s[:, k:k + n] + f * S64.ds[:, k:k + n],
-            S64.dx[:, k - 1:k - 1 + n] + f * S64.ddx[:, k - 1:k - 1 + n])
+    w = S64.q[:, :, k - 1:k - 1 + n]
+    return w[0] + f * w[1], w[2] + f * w[3]
 
 
 def _block_sums(T64, S64, d, d_hi, n, r_edges, c_edges):
